@@ -1,0 +1,1 @@
+"""ecnn: ensembles of grasp networks."""

@@ -1,0 +1,246 @@
+"""ecnn's own dataset format: one ``.npz`` file per scene plus ``manifest.json``.
+
+Layout::
+
+    DIR/manifest.json        {"format": "ecnn-scenes", "version": 1, "meta": {...},
+                              "scenes": {scene_id: {"file", "object_id", "grasps", ...}}}
+    DIR/scenes/<id>.npz      rgb, depth, [mask], grasps (N, 7), labels, positives, negatives,
+                             info.<name> per-grasp arrays, header (JSON bytes: ids, camera, meta)
+
+Every file is written to a temporary name and renamed, so a reader never sees half a file. The
+manifest's index is a cache of what the scene files say: a scene file missing from it (a writer
+killed between two manifest updates) is indexed from its header on open. Arrays are read only
+when a sample is loaded, so a dataset larger than memory can be iterated. No pickle is involved.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from ecnn.camera import Camera
+from ecnn.data.base import GraspDataset
+from ecnn.data.sample import Sample
+from ecnn.errors import DataError, FormatError
+from ecnn.fileio import atomic_path, read_json, write_json
+from ecnn.grasp import GraspBatch
+
+FORMAT = "ecnn-scenes"
+VERSION = 1
+MANIFEST = "manifest.json"
+SCENES = "scenes"
+
+
+def _encode(sample: Sample) -> dict[str, np.ndarray]:
+    header = {
+        "scene_id": sample.scene_id,
+        "object_id": sample.object_id,
+        "camera": None if sample.camera is None else sample.camera.to_dict(),
+        "meta": sample.meta,
+    }
+    arrays: dict[str, np.ndarray] = {
+        "header": np.frombuffer(json.dumps(header, sort_keys=True).encode(), dtype=np.uint8),
+        "rgb": sample.rgb,
+        "depth": sample.depth.astype(np.float32),
+    }
+    if sample.mask is not None:
+        arrays["mask"] = sample.mask
+    if sample.grasps is not None:
+        arrays["grasps"] = sample.grasps.data
+    if sample.labels is not None:
+        arrays["labels"] = np.asarray(sample.labels, dtype=np.int8)
+    for name in ("positives", "negatives"):
+        rect = getattr(sample, name)
+        if rect is not None:
+            arrays[name] = np.asarray(rect, dtype=np.float64)
+    for name, arr in sample.grasp_info.items():
+        arrays[f"info.{name}"] = np.asarray(arr)
+    return arrays
+
+
+def _entry(sample: Sample, file: str) -> dict[str, Any]:
+    return {
+        "file": file,
+        "object_id": sample.object_id,
+        "grasps": 0 if sample.grasps is None else len(sample.grasps),
+        "positives": len(sample.rectangles("positives")),
+        "negatives": len(sample.rectangles("negatives")),
+    }
+
+
+def _read_header(path: Path) -> dict[str, Any]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return json.loads(z["header"].tobytes())
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
+        raise DataError(f"not a readable scene file: {e}", path) from e
+
+
+def _read_manifest(root: Path) -> dict[str, Any]:
+    manifest = read_json(root / MANIFEST)
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise FormatError(f"not an {FORMAT} manifest", root / MANIFEST)
+    if manifest.get("version") != VERSION:
+        raise FormatError(
+            f"format version {manifest.get('version')!r}; this ecnn reads version {VERSION}",
+            root / MANIFEST,
+        )
+    manifest.setdefault("scenes", {})
+    manifest.setdefault("meta", {})
+    return manifest
+
+
+def _reconcile(root: Path, index: dict[str, dict[str, Any]]) -> list[str]:
+    """Add scene files the index lacks; drop entries whose file is gone. Returns problems."""
+    problems = []
+    on_disk = {p.stem: p for p in (root / SCENES).glob("*.npz") if not p.name.startswith(".")}
+    for sid in [s for s in index if s not in on_disk]:
+        del index[sid]
+    for sid, path in on_disk.items():
+        if sid in index:
+            continue
+        try:
+            header = _read_header(path)
+        except DataError as e:
+            problems.append(str(e))
+            continue
+        with np.load(path, allow_pickle=False) as z:
+            counts = {
+                k: len(z[k]) if k in z.files else 0 for k in ("grasps", "positives", "negatives")
+            }
+        index[sid] = {
+            "file": f"{SCENES}/{path.name}",
+            "object_id": header.get("object_id"),
+            **counts,
+        }
+    return problems
+
+
+class SceneWriter:
+    """Writes scenes into a dataset folder, creating it or resuming it.
+
+    Use as a context manager; the manifest is rewritten atomically every ``flush_every`` scenes
+    and on exit. Resuming a folder whose ``meta`` differs from the one given raises
+    :class:`FormatError` (the rerun would mix two different datasets).
+    """
+
+    def __init__(self, root: str | Path, meta: dict[str, Any] | None = None, flush_every: int = 25):
+        self.root = Path(root)
+        self.flush_every = flush_every
+        self._pending = 0
+        meta = dict(meta or {})
+        if (self.root / MANIFEST).exists():
+            self.manifest = _read_manifest(self.root)
+            if meta and self.manifest["meta"] != json.loads(json.dumps(meta)):
+                raise FormatError(
+                    "folder holds a dataset made with other settings "
+                    f"({self.manifest['meta']} != {meta}); use a new --out folder",
+                    self.root / MANIFEST,
+                )
+            _reconcile(self.root, self.manifest["scenes"])
+        else:
+            self.manifest = {"format": FORMAT, "version": VERSION, "meta": meta, "scenes": {}}
+        try:
+            (self.root / SCENES).mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise DataError(f"cannot create dataset folder: {e.strerror or e}", self.root) from e
+        self.flush()
+
+    def __contains__(self, scene_id: str) -> bool:
+        return scene_id in self.manifest["scenes"]
+
+    def __len__(self) -> int:
+        return len(self.manifest["scenes"])
+
+    def write(self, sample: Sample) -> None:
+        """Write one scene file atomically (overwrites a scene with the same id)."""
+        if not sample.scene_id or "/" in sample.scene_id or sample.scene_id.startswith("."):
+            raise DataError(f"invalid scene id {sample.scene_id!r}", self.root)
+        sample.validate(self.root / SCENES / sample.scene_id)
+        file = f"{SCENES}/{sample.scene_id}.npz"
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **_encode(sample))
+        with atomic_path(self.root / file) as tmp:
+            tmp.write_bytes(buf.getvalue())
+        self.manifest["scenes"][sample.scene_id] = _entry(sample, file)
+        self._pending += 1
+        if self._pending >= self.flush_every:
+            self.flush()
+
+    def flush(self) -> None:
+        """Rewrite the manifest atomically."""
+        write_json(self.root / MANIFEST, self.manifest)
+        self._pending = 0
+
+    def __enter__(self) -> SceneWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.flush()
+
+
+class SceneStore(GraspDataset):
+    """A dataset folder in ecnn's format, read lazily (see the module docstring)."""
+
+    format = FORMAT
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        if not (self.root / MANIFEST).exists():
+            raise FormatError(f"no {MANIFEST}: not an ecnn dataset folder", self.root)
+        self.manifest = _read_manifest(self.root)
+        self.problems = _reconcile(self.root, self.manifest["scenes"])
+        self._ids = sorted(self.manifest["scenes"])
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        """The dataset-level metadata given to the writer."""
+        return self.manifest["meta"]
+
+    @property
+    def ids(self) -> list[str]:
+        return self._ids
+
+    @property
+    def object_ids(self) -> list[str]:
+        return [str(self.manifest["scenes"][s]["object_id"]) for s in self._ids]
+
+    def entry(self, index: int) -> dict[str, Any]:
+        """The manifest entry of sample ``index`` (file, object id, counts) without loading it."""
+        return self.manifest["scenes"][self._ids[index]]
+
+    def load(self, index: int) -> Sample:
+        path = self.root / self.entry(index)["file"]
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                header = json.loads(z["header"].tobytes())
+                files = set(z.files)
+                get = {k: z[k] for k in files if k != "header"}
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
+            raise DataError(f"not a readable scene file: {e}", path) from e
+        camera = header.get("camera")
+        return Sample(
+            rgb=get["rgb"],
+            depth=get["depth"],
+            scene_id=header["scene_id"],
+            mask=get.get("mask"),
+            camera=None if camera is None else Camera.from_dict(camera, path),
+            grasps=GraspBatch(get["grasps"]) if "grasps" in get else None,
+            labels=get.get("labels"),
+            positives=get.get("positives"),
+            negatives=get.get("negatives"),
+            object_id=header.get("object_id"),
+            grasp_info={k[5:]: v for k, v in get.items() if k.startswith("info.")},
+            meta=header.get("meta", {}),
+        ).validate(path)
