@@ -1,0 +1,58 @@
+"""Shared test fixtures: the real sample files in ../shared/data and small synthetic scenes."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ecnn.camera import Camera
+from ecnn.data.sample import Sample
+from ecnn.grasp import GraspBatch
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = ROOT.parent / "shared" / "data"
+
+
+def sha256(path: Path) -> str:
+    """Hex SHA-256 of a file."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture
+def shared_data() -> Path:
+    """``../shared/data``; tests that need it are skipped with a reason where it is absent."""
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"shared sample data not found at {SHARED_DATA}")
+    return SHARED_DATA
+
+
+def make_scene(scene_id: str = "s0", seed: int = 0, size: int = 64, n_grasps: int = 5) -> Sample:
+    """A small synthetic scene: a box on a table, seeded, with labelled grasps."""
+    rng = np.random.default_rng(seed)
+    depth = np.full((size, size), 0.6, dtype=np.float32)
+    depth[20:40, 25:35] = 0.55
+    rgb = rng.integers(0, 255, (size, size, 3), dtype=np.uint8)
+    grasps = GraspBatch.create(
+        rng.uniform(10, size - 10, n_grasps),
+        rng.uniform(10, size - 10, n_grasps),
+        0.57,
+        rng.uniform(5, 20, n_grasps),
+        rng.uniform(-1.5, 1.5, n_grasps),
+    )
+    return Sample(
+        rgb=rgb,
+        depth=depth,
+        scene_id=scene_id,
+        mask=depth < 0.59,
+        camera=Camera.overhead(size=size),
+        grasps=grasps,
+        labels=rng.integers(0, 2, n_grasps).astype(np.int8),
+        object_id=f"random:{seed:03d}",
+        positives=grasps.rectangles()[:2],
+        negatives=grasps.rectangles()[2:],
+        grasp_info={"analytic": rng.uniform(0, 1, n_grasps)},
+        meta={"seed": seed},
+    )

@@ -1,0 +1,100 @@
+"""The project's own scene format: atomic, resumable writes and lazy reads."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ecnn.data.sample import Sample
+from ecnn.data.store import MANIFEST, SceneStore, SceneWriter
+from ecnn.errors import DataError, FormatError, ImageError
+
+from conftest import make_scene
+
+
+def test_write_read_round_trip(tmp_path):
+    scenes = [make_scene(f"s{i:03d}", seed=i) for i in range(3)]
+    with SceneWriter(tmp_path / "ds", meta={"seed": 7}) as w:
+        for s in scenes:
+            w.write(s)
+    store = SceneStore(tmp_path / "ds")
+    assert len(store) == 3 and store.ids == ["s000", "s001", "s002"]
+    assert store.meta == {"seed": 7}
+    assert store.object_ids == ["random:000", "random:001", "random:002"]
+    for orig, got in zip(scenes, store, strict=True):
+        assert np.array_equal(orig.rgb, got.rgb) and np.array_equal(orig.depth, got.depth)
+        assert np.array_equal(orig.mask, got.mask) and got.grasps == orig.grasps
+        assert np.array_equal(orig.labels, got.labels)
+        assert np.array_equal(orig.positives, got.positives)
+        assert np.array_equal(orig.grasp_info["analytic"], got.grasp_info["analytic"])
+        assert got.camera.intrinsics == orig.camera.intrinsics
+        assert got.meta == orig.meta and got.object_id == orig.object_id
+    assert store.entry(1)["grasps"] == 5
+
+
+def test_resume_indexes_scene_files_missing_from_manifest(tmp_path):
+    root = tmp_path / "ds"
+    w = SceneWriter(root, meta={"a": 1}, flush_every=100)
+    w.write(make_scene("s000"))
+    w.write(make_scene("s001", seed=1))
+    # killed before the manifest was flushed: the manifest knows no scenes
+    assert json.loads((root / MANIFEST).read_text())["scenes"] == {}
+    store = SceneStore(root)
+    assert store.ids == ["s000", "s001"]
+    w2 = SceneWriter(root, meta={"a": 1})
+    assert "s001" in w2 and len(w2) == 2
+
+
+def test_half_written_files_are_never_read(tmp_path):
+    root = tmp_path / "ds"
+    with SceneWriter(root) as w:
+        w.write(make_scene("s000"))
+    (root / "scenes" / ".s001.npz.abc.tmp.npz").write_bytes(b"partial")
+    assert SceneStore(root).ids == ["s000"]
+
+
+def test_resume_with_other_settings_is_refused(tmp_path):
+    SceneWriter(tmp_path, meta={"seed": 1}).flush()
+    with pytest.raises(FormatError, match="other settings"):
+        SceneWriter(tmp_path, meta={"seed": 2})
+
+
+def test_bad_folders_and_versions(tmp_path):
+    with pytest.raises(FormatError, match="manifest.json"):
+        SceneStore(tmp_path)
+    (tmp_path / MANIFEST).write_text(json.dumps({"format": "ecnn-scenes", "version": 99}))
+    with pytest.raises(FormatError, match="version 99"):
+        SceneStore(tmp_path)
+    (tmp_path / MANIFEST).write_text("{not json")
+    with pytest.raises(DataError, match=r"manifest.json:1: invalid JSON"):
+        SceneStore(tmp_path)
+
+
+def test_corrupt_scene_file_is_reported_not_hidden(tmp_path):
+    root = tmp_path / "ds"
+    with SceneWriter(root) as w:
+        w.write(make_scene("s000"))
+    (root / "scenes" / "s001.npz").write_bytes(b"garbage")
+    store = SceneStore(root)
+    assert store.ids == ["s000"]
+    assert len(store.problems) == 1 and "s001.npz" in store.problems[0]
+
+
+def test_invalid_samples_are_refused_before_writing(tmp_path):
+    bad = make_scene("s000")
+    bad.depth[0, 0] = np.nan
+    with SceneWriter(tmp_path) as w, pytest.raises(ImageError, match="NaN"):
+        w.write(bad)
+    assert not list((tmp_path / "scenes").iterdir())
+    s = Sample(rgb=np.zeros((4, 4, 3), np.uint8), depth=np.ones((4, 4), np.float32))
+    with SceneWriter(tmp_path) as w, pytest.raises(DataError, match="scene id"):
+        w.write(s)
+
+
+def test_unwritable_folder_is_a_clear_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(DataError, match="file"):
+        SceneWriter(blocker / "ds")

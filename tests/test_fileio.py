@@ -1,0 +1,27 @@
+"""Atomic writes keep the old file on failure and leave no temporary files behind."""
+
+from __future__ import annotations
+
+import pytest
+
+from ecnn.errors import DataError
+from ecnn.fileio import atomic_path, read_json, write_json
+
+
+def test_failed_write_keeps_old_content(tmp_path):
+    target = tmp_path / "out.json"
+    write_json(target, {"a": 1})
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("killed")
+    assert read_json(target) == {"a": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["out.json"]
+
+
+def test_read_json_errors_name_the_file(tmp_path):
+    with pytest.raises(DataError, match="nope.json"):
+        read_json(tmp_path / "nope.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text('{\n"a": }')
+    with pytest.raises(DataError, match=r"bad.json:2"):
+        read_json(bad)
