@@ -1,0 +1,24 @@
+"""Gates (combiners) of the ensemble: ``average``, ``constant``, ``image``, ``grasp-image``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ecnn.errors import ConfigError
+from ecnn.gating.base import Gate, combine
+from ecnn.gating.cnn import GraspImageGate, ImageGate
+from ecnn.gating.simple import AverageGate, ConstantGate
+
+GATES: dict[str, type[Gate]] = {
+    g.kind: g for g in (AverageGate, ConstantGate, ImageGate, GraspImageGate)
+}
+
+
+def create(kind: str, n_experts: int, **config: Any) -> Gate:
+    """A new gate of ``kind`` for ``n_experts`` experts (see :data:`GATES`)."""
+    if kind not in GATES:
+        raise ConfigError(f"unknown gate {kind!r}; known: {', '.join(GATES)}")
+    return GATES[kind](n_experts, **config)
+
+
+__all__ = ["GATES", "Gate", "combine", "create"]
