@@ -1,0 +1,1 @@
+"""Evaluation: metrics with intervals, accuracy tables, figures."""
