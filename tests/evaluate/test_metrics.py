@@ -42,7 +42,7 @@ def test_bootstrap_interval_contains_value_and_shrinks_with_data():
 
     v, lo, hi = bootstrap(accuracy, *data(20), rounds=200)
     assert lo <= v <= hi
-    v2, lo2, hi2 = bootstrap(accuracy, *data(200), rounds=200)
+    _, lo2, hi2 = bootstrap(accuracy, *data(200), rounds=200)
     assert hi2 - lo2 < hi - lo
     s = summarize(*data(10), rounds=50)
     assert set(s) == {"accuracy", "balanced_accuracy", "roc_auc", "log_loss", "ece"}
