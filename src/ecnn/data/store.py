@@ -193,7 +193,7 @@ class SceneWriter:
 class SceneStore(GraspDataset):
     """A dataset folder in ecnn's format, read lazily (see the module docstring)."""
 
-    format = FORMAT
+    format = "ecnn"
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
