@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from ecnn.errors import DataError
@@ -25,3 +27,11 @@ def test_read_json_errors_name_the_file(tmp_path):
     bad.write_text('{\n"a": }')
     with pytest.raises(DataError, match=r"bad.json:2"):
         read_json(bad)
+
+
+def test_written_files_get_umask_permissions(tmp_path):
+    target = tmp_path / "card.json"
+    write_json(target, {})
+    mask = os.umask(0)
+    os.umask(mask)
+    assert target.stat().st_mode & 0o777 == 0o666 & ~mask
