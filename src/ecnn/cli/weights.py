@@ -1,0 +1,61 @@
+"""``ecnn weights ...``: convert published weights to ecnn's safetensors + model card."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from ecnn.cli.common import add_command
+from ecnn.errors import ConfigError
+from ecnn.experts.published import read_grconvnet
+from ecnn.experts.registry import create, load_state, save_weights
+
+ORIGIN = {
+    "grconvnet": {
+        "architecture": "GR-ConvNet v3 (Kumra et al., IROS 2020)",
+        "origin": "published Cornell RGB-D weights of the GR-ConvNet authors "
+        "(github.com/skumra/robotic-grasping), image-wise split",
+        "licence": "BSD-3-Clause, Copyright (c) 2019 Sulabh Kumra, MABL, Rochester Institute of "
+        "Technology; keep the licence notice with redistributed weights",
+        "input": "224x224, channels depth then RGB; depth minus its mean clipped to [-1, 1], "
+        "RGB / 255 minus its mean",
+    }
+}
+
+
+def _import(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    if args.network != "grconvnet":
+        raise ConfigError(f"network: only 'grconvnet' can be imported, not {args.network!r}")
+    out = Path(args.out)
+    if out.suffix != ".safetensors":
+        raise ConfigError(f"--out: {out} must end in .safetensors")
+    published = read_grconvnet(args.path)
+    # crop 224: the published input is a 224 crop at the camera's resolution, not a resize
+    options = {"channels": published.channels, "dropout": published.dropout, "crop": 224}
+    if published.in_channels != 4:
+        raise ConfigError(f"{args.path}: {published.in_channels} input channels; ecnn's is RGB-D")
+    expert = create("grconvnet", **options)
+    load_state(expert.module, published.state_dict, str(args.path))
+    card = {
+        "options": options,
+        "source_file": published.source,
+        "source_sha256": published.sha256,
+        "command": f"ecnn weights import grconvnet {args.path} --out {args.out}",
+        **ORIGIN["grconvnet"],
+    }
+    weights = save_weights(expert, out, card)
+    doc = {"out": str(out), "card": str(out.with_suffix(".json")), **weights.card}
+    return doc, f"wrote {out} and its card (sha256 {weights.sha256[:12]})"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``weights`` command group."""
+    group = sub.add_parser("weights", help="import published network weights")
+    cmds = group.add_subparsers(dest="weights_command", required=True, metavar="COMMAND")
+    p = add_command(
+        cmds, "import", _import, "convert a published weight file safely (no pickle code runs)"
+    )
+    p.add_argument("network", choices=sorted(ORIGIN), help="which published network")
+    p.add_argument("path", help="the published weight file")
+    p.add_argument("--out", required=True, help="output .safetensors (a .json card is beside it)")

@@ -1,0 +1,371 @@
+"""Training loops of the experts: generative (GG-CNN, GG-CNN-RGB, GR-ConvNet) and GQ-CNN.
+
+One loop serves a single process and ``torchrun`` (DistributedDataParallel; gloo on CPU, NCCL
+on GPUs). Each epoch's sample order is a permutation seeded by ``(seed, epoch)`` and cut into
+global batches of ``batch_size``; process ``r`` of ``n`` takes items ``r, r + n, ...`` of each
+batch, sums its per-example losses and scales them by ``n / batch`` so that DDP's gradient
+average is the gradient of the global batch mean: the same steps as one process, up to float
+summation order (BatchNorm statistics are per process). Validation is sharded the same way and
+gathered, so every process takes the same early-stopping decision. Rank 0 writes the
+checkpoint and the model; ``--resume`` on several machines needs ``--out`` on a shared disk.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn.functional as F
+from torch import nn
+from tqdm import tqdm
+
+from ecnn.data import open_dataset
+from ecnn.errors import ConfigError
+from ecnn.experts import registry
+from ecnn.experts.adapters import GraspCropAdapter, ImageAdapter
+from ecnn.train.checkpoint import load_checkpoint, save_checkpoint
+from ecnn.train.examples import CropExamples, MapExamples
+from ecnn.train.scenes import select_scenes
+from ecnn.train.validate import classifier_metrics, map_hits
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrainingSpec:
+    """How one registered expert trains: input size, loss, factory options."""
+
+    size: int
+    loss: str
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+SPECS = {
+    "ggcnn": TrainingSpec(300, "mse"),
+    "ggcnn-rgb": TrainingSpec(300, "mse"),
+    "grconvnet": TrainingSpec(224, "smooth-l1", {"dropout": 0.1}),
+    "gqcnn": TrainingSpec(96, "cross-entropy"),
+}
+"""Training settings by expert name (the networks and adapters come from the registry)."""
+
+
+@dataclass
+class TrainConfig:
+    """Everything ``ecnn train expert`` takes; the fields that shape the result must match on
+    ``--resume`` (see :meth:`identity`)."""
+
+    expert: str
+    data: str
+    out: str
+    epochs: int = 30
+    seed: int = 0
+    batch_size: int = 8
+    lr: float = 1e-3
+    patience: int = 5
+    val_fraction: float = 0.1
+    size: int | None = None
+    label: str = "analytic"
+    threshold: float = 0.5
+    objects: str | None = None
+    max_scenes: int | None = None
+    augment: bool = True
+    init: str | None = None
+    resume: bool = False
+    device: str = "cpu"
+    command: str = field(default="", compare=False)
+
+    def identity(self) -> dict[str, Any]:
+        """The settings a checkpoint must have been made with to be resumed."""
+        skip = {"epochs", "resume", "device", "command", "patience"}
+        return {k: v for k, v in asdict(self).items() if k not in skip}
+
+
+def _world() -> tuple[int, int]:
+    if int(os.environ.get("WORLD_SIZE", "1")) <= 1:
+        return 0, 1
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return dist.get_rank(), dist.get_world_size()
+
+
+def _gather(values: list[Any], world: int) -> list[Any]:
+    if world == 1:
+        return values
+    parts: list[list[Any]] = [[] for _ in range(world)]
+    dist.all_gather_object(parts, values)
+    return [v for part in parts for v in part]
+
+
+def _example_losses(loss: str, outputs: Any, target: torch.Tensor) -> torch.Tensor:
+    """Per-example loss ``(B,)``: sum over the four maps of the mean error, or cross-entropy."""
+    if loss == "cross-entropy":
+        return F.cross_entropy(outputs, target, reduction="none")
+    error = F.mse_loss if loss == "mse" else F.smooth_l1_loss
+    return sum(
+        error(out, target[:, i : i + 1], reduction="none").mean(dim=(1, 2, 3))
+        for i, out in enumerate(outputs)
+    )
+
+
+class Trainer:
+    """One training run of ``config``: data, network, optimizer, checkpoint, card."""
+
+    def __init__(self, config: TrainConfig):
+        if config.expert not in SPECS:
+            raise ConfigError(f"expert: expected one of {sorted(SPECS)}, got {config.expert!r}")
+        if config.epochs < 1 or config.batch_size < 1:
+            raise ConfigError("--epochs and --batch-size must be at least 1")
+        if Path(config.out).suffix != ".safetensors":
+            raise ConfigError(f"--out: {config.out} must end in .safetensors")
+        self.config, self.spec = config, SPECS[config.expert]
+        self.rank, self.world = _world()
+        self.size = config.size or self.spec.size
+        self.device = torch.device(config.device)
+        if self.device.type == "cuda" and self.world > 1:
+            self.device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+            torch.cuda.set_device(self.device)
+        self.dataset = open_dataset(config.data)
+        self.train_idx, self.val_idx, self.object_ids = select_scenes(
+            self.dataset, config.seed, config.val_fraction, config.objects, config.max_scenes
+        )
+        if len(self.train_idx) < self.world:
+            raise ConfigError(f"{len(self.train_idx)} training scenes for {self.world} processes")
+        self.init = registry.Weights.from_file(config.init) if config.init else None
+        self.options = {
+            **self.spec.options,
+            **(self.init.card.get("options", {}) if self.init else {}),
+        }
+        self.generative = self.spec.loss != "cross-entropy"
+        self.inputs = registry.spec(config.expert).inputs
+        self._make_examples()
+        torch.manual_seed(config.seed)
+        self.expert = registry.spec(config.expert).factory(**self.options)
+        if self.init is not None:
+            registry.load_state(self.expert.module, self.init.tensors(), str(self.init.file))
+        self.net = self.expert.module.to(self.device)
+        self.model = self.net
+        if self.world > 1:
+            self.model = nn.parallel.DistributedDataParallel(self.net)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.lr)
+        self.checkpoint = Path(config.out).with_suffix(".ckpt")
+
+    def _make_examples(self) -> None:
+        c = self.config
+        if self.generative:
+            crop = self.options.get("crop")
+            self.train_set = MapExamples(
+                self.dataset, self.train_idx, self.inputs, self.size, c.seed, c.augment, crop
+            )
+            self.val_set = MapExamples(
+                self.dataset, self.val_idx, self.inputs, self.size, c.seed, False, crop
+            )
+            self.adapter = ImageAdapter(self.inputs, self.size, crop).settings()
+            return
+        stats = ("image_mean", "image_std", "pose_mean", "pose_std")
+        given = (
+            GraspCropAdapter(self.size, **{k: self.options[k] for k in stats})
+            if all(k in self.options for k in stats)
+            else None
+        )
+        self.train_set = CropExamples(
+            self.dataset,
+            self.train_idx,
+            c.label,
+            c.threshold,
+            self.size,
+            c.seed,
+            c.augment,
+            adapter=given,
+        )
+        self.val_set = CropExamples(
+            self.dataset,
+            self.val_idx,
+            c.label,
+            c.threshold,
+            self.size,
+            c.seed,
+            False,
+            adapter=self.train_set.adapter,
+        )
+        a = self.train_set.adapter
+        self.options.update(crop=self.size, **{k: getattr(a, k) for k in stats})
+        self.adapter = a.settings()
+
+    def _forward(self, batch: tuple[torch.Tensor, ...]) -> tuple[Any, torch.Tensor]:
+        *inputs, target = (t.to(self.device) for t in batch)
+        outputs = self.model(*inputs)
+        if self.generative and outputs[0].shape[-2:] != target.shape[-2:]:
+            raise ConfigError(
+                f"--size {self.size}: {self.config.expert} gives "
+                f"{tuple(outputs[0].shape[-2:])} maps; use its input size"
+            )
+        return outputs, target
+
+    def train_epoch(self, epoch: int) -> list[float]:
+        """One pass over the training set; returns the global mean loss of every step."""
+        self.model.train()
+        torch.manual_seed((self.config.seed * 1_000_003 + epoch * 1_009 + self.rank) % 2**31)
+        order = np.random.default_rng([self.config.seed, epoch]).permutation(len(self.train_set))
+        batches = [
+            order[i : i + self.config.batch_size]
+            for i in range(0, len(order), self.config.batch_size)
+        ]
+        batches = [b for b in batches if len(b) >= self.world]
+        losses = []
+        bar = tqdm(
+            batches,
+            desc=f"epoch {epoch + 1}",
+            unit="batch",
+            disable=True if self.rank else None,
+            leave=False,
+        )
+        for positions in bar:
+            mine = positions[self.rank :: self.world].tolist()
+            outputs, target = self._forward(self.train_set.batch(mine, epoch))
+            total = _example_losses(self.spec.loss, outputs, target).sum()
+            self.optimizer.zero_grad(set_to_none=True)
+            (total * self.world / len(positions)).backward()
+            self.optimizer.step()
+            step = total.detach().double()
+            if self.world > 1:
+                dist.all_reduce(step)
+            losses.append(float(step) / len(positions))
+            bar.set_postfix(loss=f"{losses[-1]:.4f}")
+        return losses
+
+    @torch.no_grad()
+    def validate(self) -> dict[str, float]:
+        """Validation metrics on the whole validation set (gathered over processes).
+
+        ``score`` is the one early stopping and model selection use: the detection accuracy of
+        generative experts, GQ-CNN's AUC (its accuracy where the AUC is undefined).
+        """
+        self.model.eval()
+        mine = list(range(self.rank, len(self.val_set), self.world))
+        results: list[Any] = []
+        for i in range(0, len(mine), self.config.batch_size):
+            positions = mine[i : i + self.config.batch_size]
+            if self.generative:
+                examples = [self.val_set.example(p) for p in positions]
+                outputs, _ = self._forward(self.val_set.stack(examples))
+                results.extend(map_hits(outputs, [e.truth for e in examples]))
+            else:
+                outputs, labels = self._forward(self.val_set.batch(positions, 0))
+                p = torch.softmax(outputs.double(), dim=1)[:, 1].cpu().numpy()
+                results.extend(zip(p.tolist(), labels.cpu().tolist(), strict=True))
+        results = _gather(results, self.world)
+        if self.generative:
+            accuracy = float(np.mean(results)) if results else math.nan
+            return {"detection_accuracy": accuracy, "score": accuracy}
+        scores, labels = (np.array(x) for x in zip(*results, strict=True)) if results else ([], [])
+        metrics = classifier_metrics(np.asarray(scores), np.asarray(labels))
+        score = metrics["auc"] if not math.isnan(metrics["auc"]) else metrics["accuracy"]
+        return {**metrics, "score": score}
+
+    def _resume_state(self) -> dict[str, Any]:
+        fresh = {"epoch": 0, "history": [], "best": None, "best_epoch": None, "bad_epochs": 0}
+        if not self.checkpoint.exists():
+            return fresh
+        if not self.config.resume:
+            raise ConfigError(
+                f"{self.checkpoint} exists: pass --resume to continue it, or remove it"
+            )
+        model, optimizer, state, best = load_checkpoint(self.checkpoint)
+        if state["config"] != self.config.identity():
+            changed = sorted(
+                k for k, v in self.config.identity().items() if state["config"].get(k) != v
+            )
+            raise ConfigError(f"--resume: {self.checkpoint} was made with other {changed}")
+        self.net.load_state_dict(model, strict=True)
+        self.optimizer.load_state_dict(optimizer)
+        self.best_state = best or None
+        log.info("resuming %s after epoch %d", self.checkpoint, state["epoch"])
+        return state
+
+    def run(self) -> dict[str, Any]:
+        """Train to ``epochs`` or early stop; write the best model and its card; return the card."""
+        c = self.config
+        self.best_state: dict[str, torch.Tensor] | None = None
+        state = self._resume_state()
+        while state["epoch"] < c.epochs and state["bad_epochs"] < c.patience:
+            epoch = state["epoch"]
+            losses = self.train_epoch(epoch)
+            metrics = self.validate()
+            improved = state["best"] is None or metrics["score"] > state["best"]["score"]
+            if improved:
+                state.update(best=metrics, best_epoch=epoch + 1, bad_epochs=0)
+                self.best_state = {k: v.detach().clone() for k, v in self.net.state_dict().items()}
+            else:
+                state["bad_epochs"] += 1
+            mean = float(np.mean(losses)) if losses else math.nan
+            state["history"].append(
+                {"epoch": epoch + 1, "train_loss": mean, "step_losses": losses, **metrics}
+            )
+            state["epoch"] = epoch + 1
+            log.info("epoch %d: loss %.5f, validation %s", epoch + 1, mean, metrics)
+            if self.rank == 0:
+                save_checkpoint(
+                    self.checkpoint,
+                    self.net.state_dict(),
+                    self.optimizer.state_dict(),
+                    {**state, "config": c.identity()},
+                    self.best_state,
+                )
+            if self.world > 1:
+                dist.barrier()
+        return self._finish(state)
+
+    def _finish(self, state: dict[str, Any]) -> dict[str, Any]:
+        c = self.config
+        card = {
+            "expert": c.expert,
+            "command": c.command,
+            "seed": c.seed,
+            "data": {
+                "path": c.data,
+                "format": self.dataset.format,
+                "train_scenes": len(self.train_idx),
+                "validation_scenes": len(self.val_idx),
+                "label": c.label if not self.generative else "rectangles",
+                "threshold": c.threshold,
+                "objects": c.objects,
+                "max_scenes": c.max_scenes,
+            },
+            "object_ids": self.object_ids,
+            "epochs": {"run": state["epoch"], "best": state["best_epoch"], "max": c.epochs},
+            "validation": state["best"],
+            "history": state["history"],
+            "hyperparameters": {
+                "batch_size": c.batch_size,
+                "lr": c.lr,
+                "patience": c.patience,
+                "size": self.size,
+                "augment": c.augment,
+                "loss": self.spec.loss,
+                "optimizer": "adam",
+            },
+            "adapter": self.adapter,
+            "options": self.options,
+            "init": None if self.init is None else {"path": c.init, "sha256": self.init.sha256},
+            "world_size": self.world,
+            "torch": torch.__version__,
+        }
+        if self.best_state is not None:
+            self.net.load_state_dict(self.best_state)
+        if self.rank == 0:
+            card = registry.save_weights(self.expert, c.out, card).card
+        if self.world > 1:
+            dist.barrier()
+        return card
+
+
+def train_expert(config: TrainConfig) -> dict[str, Any]:
+    """Train one expert as ``config`` says and return its model card (see :class:`Trainer`)."""
+    return Trainer(config).run()
