@@ -8,6 +8,7 @@ import shlex
 from typing import Any
 
 from ecnn.cli.common import add_command
+from ecnn.sim.analytic import ROBUST_THRESHOLD
 from ecnn.train.examples import LABELS
 from ecnn.train.experts import SPECS, TrainConfig, train_expert
 
@@ -76,7 +77,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--val-fraction", type=float, help="share of objects for validation (0.1)")
     p.add_argument("--size", type=int, help="network input size (default: the expert's)")
     p.add_argument("--label", choices=LABELS, help="GQ-CNN label domain (default analytic)")
-    p.add_argument("--threshold", type=float, help="analytic quality threshold (default 0.5)")
+    p.add_argument(
+        "--threshold", type=float, help=f"analytic quality threshold (default {ROBUST_THRESHOLD})"
+    )
     p.add_argument("--objects", help="only these objects, e.g. expert-train-analytic, random:0-99")
     p.add_argument("--max-scenes", type=int, help="use at most this many training scenes")
     p.add_argument("--init", help="start from this model file (e.g. imported weights)")

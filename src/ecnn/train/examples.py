@@ -20,6 +20,7 @@ from ecnn.data.transforms import augment, crop
 from ecnn.errors import ConfigError, DataError
 from ecnn.experts.adapters import GraspCropAdapter, fill_invalid_depth, select_channels
 from ecnn.grasp import GraspBatch
+from ecnn.sim.analytic import ROBUST_THRESHOLD
 from ecnn.train.targets import grasp_maps
 
 LABELS = ("analytic", "physics")
@@ -117,7 +118,7 @@ class CropExamples:
         dataset: GraspDataset,
         indices: Sequence[int],
         label: str,
-        threshold: float = 0.5,
+        threshold: float = ROBUST_THRESHOLD,
         crop_size: int = 96,
         seed: int = 0,
         augment_views: bool = True,

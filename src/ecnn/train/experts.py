@@ -30,6 +30,7 @@ from ecnn.data import open_dataset
 from ecnn.errors import ConfigError
 from ecnn.experts import registry
 from ecnn.experts.adapters import GraspCropAdapter, ImageAdapter
+from ecnn.sim.analytic import ROBUST_THRESHOLD
 from ecnn.train.checkpoint import load_checkpoint, save_checkpoint
 from ecnn.train.examples import CropExamples, MapExamples
 from ecnn.train.scenes import select_scenes
@@ -72,7 +73,7 @@ class TrainConfig:
     val_fraction: float = 0.1
     size: int | None = None
     label: str = "analytic"
-    threshold: float = 0.5
+    threshold: float = ROBUST_THRESHOLD
     objects: str | None = None
     max_scenes: int | None = None
     augment: bool = True

@@ -1,0 +1,282 @@
+"""Candidate grasps on a depth image: antipodal (Dex-Net style) and uniform random, mixed.
+
+Antipodal candidates join two depth-edge pixels whose in-plane surface normals (depth gradients)
+lie in each other's friction cone, whose distance fits the gripper, and whose fingers land on free
+space beside the object. The grasp depth is just below the top of the object between the contacts
+(``depth_offset`` metres into it), never closer than :data:`FLOOR_MARGIN` to what lies under the
+fingers. Random candidates have a centre anywhere in the image (or near the object mask), a random
+angle and opening, and their depth from the image the same way.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from ecnn.camera import Camera
+from ecnn.errors import ConfigError, ImageError
+from ecnn.grasp import GraspBatch
+from ecnn.sim.analytic import (
+    FRICTION,
+    PANDA,
+    Gripper,
+    antipodal_quality,
+    check_depth,
+    depth_gradients,
+    finger_floor,
+    pixels_per_metre,
+    sample_image,
+)
+
+ANTIPODAL, RANDOM = 0, 1
+"""Sampler codes returned per grasp."""
+
+FLOOR_MARGIN = 0.002
+"""Metres the fingertips stay above whatever lies under the fingers."""
+
+MIN_PENETRATION = 0.002
+"""Metres an antipodal grasp must reach below the top of the object between its contacts."""
+
+EDGE_GRADIENT = 0.0015
+"""Depth gradient (metres per pixel, Gaussian sigma 1) above which a pixel is a depth edge."""
+
+RANDOM_MARGIN = 0.04
+"""Metres around the object mask where random candidates are centred (see :func:`random_grasps`).
+
+Measured with the floating hand (20 scenes x 32 random grasps, expert-train-physics objects):
+physics success 26 % at 2 cm, 14 % at 4 cm: close enough to the object to be informative
+negatives, far enough to stay the low-success baseline.
+"""
+
+_PAIR_BATCH = 256
+_MAX_EDGES = 6000
+_PROFILE_SAMPLES = 32
+
+
+def _check_args(n: int, antipodal_fraction: float, mask: np.ndarray | None, shape: tuple) -> None:
+    if not isinstance(n, int | np.integer) or isinstance(n, bool) or n < 0:
+        raise ConfigError(f"argument 'n': must be a non-negative integer, got {n!r}")
+    if not 0.0 <= antipodal_fraction <= 1.0:
+        raise ConfigError(
+            f"argument 'antipodal_fraction': must be in [0, 1], got {antipodal_fraction!r}"
+        )
+    if mask is not None and np.shape(mask) != shape:
+        raise ImageError(f"argument 'mask': shape {np.shape(mask)} does not match depth {shape}")
+
+
+def _segment_profile(
+    depth: np.ndarray, u0: np.ndarray, v0: np.ndarray, u1: np.ndarray, v1: np.ndarray
+) -> np.ndarray:
+    """Depths ``(N, K)`` sampled along the segments from ``(u0, v0)`` to ``(u1, v1)``."""
+    t = np.linspace(0.0, 1.0, _PROFILE_SAMPLES)[None, :]
+    pu = u0[:, None] + t * (u1 - u0)[:, None]
+    pv = v0[:, None] + t * (v1 - v0)[:, None]
+    return sample_image(depth, pu, pv).reshape(len(u0), _PROFILE_SAMPLES)
+
+
+def _pairs(
+    points: np.ndarray,
+    normals: np.ndarray,
+    ppm: np.ndarray,
+    count: int,
+    cos_cone: float,
+    max_contact: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (i, j) of ``count`` random first points each with one random antipodal partner."""
+    i = rng.integers(len(points), size=count)
+    diff = points[None, :, :] - points[i, None, :]
+    dist = np.linalg.norm(diff, axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ax = diff / dist[:, :, None]
+    first = -np.einsum("bk,bek->be", normals[i], ax)
+    second = np.einsum("ek,bek->be", normals, ax)
+    ok = (
+        (dist >= 2.0)
+        & (dist <= max_contact * ppm[i, None])
+        & (first >= cos_cone)
+        & (second >= cos_cone)
+    )
+    score = np.where(ok, rng.random(ok.shape), -1.0)
+    j = np.argmax(score, axis=1)
+    keep = score[np.arange(count), j] >= 0
+    return i[keep], j[keep]
+
+
+def _edge_points(
+    depth: np.ndarray,
+    gradients: tuple[np.ndarray, np.ndarray],
+    mask: np.ndarray | None,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Depth-edge pixels ``(E, 2)`` as ``(u, v)`` and their outward unit normals ``(E, 2)``."""
+    gu, gv = gradients
+    mag = np.hypot(gu, gv)
+    edges = mag > EDGE_GRADIENT
+    if mask is not None:
+        edges &= ndimage.binary_dilation(np.asarray(mask, bool), iterations=3)
+    rows, cols = np.nonzero(edges)
+    if len(rows) > _MAX_EDGES:
+        pick = np.sort(rng.choice(len(rows), _MAX_EDGES, replace=False))
+        rows, cols = rows[pick], cols[pick]
+    points = np.stack([cols, rows], axis=1).astype(np.float64)
+    normals = np.stack([gu[rows, cols], gv[rows, cols]], axis=1) / mag[rows, cols, None]
+    return points, normals
+
+
+def _grasps_on_pairs(
+    depth: np.ndarray,
+    camera: Camera,
+    p: np.ndarray,
+    q: np.ndarray,
+    rng: np.random.Generator,
+    gripper: Gripper,
+    clearance: float,
+    depth_offset: tuple[float, float],
+) -> np.ndarray:
+    """Grasp rows (GraspBatch columns) closing on contact pairs ``p``-``q`` that fit the gripper.
+
+    The depth is ``depth_offset`` below the top between the contacts, clipped above the floor
+    under the fingers; pairs whose grasp would not reach :data:`MIN_PENETRATION` below the top, or
+    whose opening leaves less than half the ``clearance`` per side, are dropped.
+    """
+    top = _segment_profile(depth, p[:, 0], p[:, 1], q[:, 0], q[:, 1]).min(axis=1)
+    grasp_depth = top + rng.uniform(*depth_offset, size=len(top))
+    centre = (p + q) / 2
+    angle = np.arctan2(-(q[:, 1] - p[:, 1]), q[:, 0] - p[:, 0])
+    contact_m = np.linalg.norm(q - p, axis=1) / pixels_per_metre(camera, grasp_depth)
+    opening = np.minimum(contact_m + 2 * clearance, gripper.max_opening)
+    for _ in range(2):  # clip above the floor, again at the scale of the clipped depth
+        ppm = pixels_per_metre(camera, grasp_depth)
+        floor = finger_floor(
+            depth,
+            centre[:, 0],
+            centre[:, 1],
+            angle,
+            opening * ppm,
+            gripper.finger_width * ppm,
+            gripper.finger_thickness * ppm,
+        )
+        grasp_depth = np.minimum(grasp_depth, floor - FLOOR_MARGIN)
+    good = (opening - contact_m >= clearance) & (grasp_depth >= top + MIN_PENETRATION)
+    ppm = pixels_per_metre(camera, grasp_depth)
+    zero = np.zeros_like(angle)
+    rows = [centre[:, 0], centre[:, 1], grasp_depth, opening * ppm, angle, zero]
+    return np.stack([*rows, gripper.finger_width * ppm], axis=1)[good]
+
+
+def antipodal_grasps(
+    depth: np.ndarray,
+    camera: Camera,
+    n: int,
+    rng: np.random.Generator,
+    mask: np.ndarray | None = None,
+    friction: float = FRICTION,
+    gripper: Gripper = PANDA,
+    clearance: float = 0.01,
+    depth_offset: tuple[float, float] = (0.01, 0.02),
+    attempts: int | None = None,
+) -> GraspBatch:
+    """Up to ``n`` antipodal candidates (fewer when the image has too few antipodal edges).
+
+    Pairs of depth-edge pixels (edges restricted to near ``mask`` when given) whose normals lie
+    in each other's friction cone; a grasp is kept when its fingers, closing from the opening,
+    meet contacts whose in-plane normals lie inside the friction cone. The opening is the contact
+    distance plus ``clearance`` metres per side, at most the gripper's largest; the jaw is the
+    finger width. At most ``attempts`` first contacts are tried (default ``max(2048, 4 n)``).
+    """
+    d_img = check_depth(depth, camera)
+    _check_args(n, 0.0, mask, d_img.shape)
+    gradients = depth_gradients(d_img)
+    points, normals = _edge_points(d_img, gradients, mask, rng)
+    if n == 0 or len(points) < 2:
+        return GraspBatch.empty()
+    ppm = pixels_per_metre(camera, d_img[points[:, 1].astype(int), points[:, 0].astype(int)])
+    cos_cone = float(np.cos(np.arctan(friction)))
+    max_contact = gripper.max_opening - clearance
+    found: list[np.ndarray] = []
+    total = 0
+    tries = max(2048, 4 * n) if attempts is None else attempts
+    for _ in range(max(1, -(-tries // _PAIR_BATCH))):
+        i, j = _pairs(points, normals, ppm, _PAIR_BATCH, cos_cone, max_contact, rng)
+        rows = _grasps_on_pairs(
+            d_img, camera, points[i], points[j], rng, gripper, clearance, depth_offset
+        )
+        batch = GraspBatch(rows)
+        closing = antipodal_quality(d_img, gradients, batch, camera, friction, gripper, tilt=False)
+        found.append(rows[closing > 0])
+        total += len(found[-1])
+        if total >= n:
+            break
+    return GraspBatch.create(*np.concatenate(found)[:n].T)
+
+
+def random_grasps(
+    depth: np.ndarray,
+    camera: Camera,
+    n: int,
+    rng: np.random.Generator,
+    mask: np.ndarray | None = None,
+    gripper: Gripper = PANDA,
+    depth_offset: tuple[float, float] = (0.01, 0.02),
+    mask_margin: float = RANDOM_MARGIN,
+) -> GraspBatch:
+    """``n`` uniform random candidates: centre anywhere (or within ``mask_margin`` m of the mask).
+
+    Angle uniform, opening uniform in ``[finger_thickness, max_opening]``, depth ``depth_offset``
+    below the image depth at the centre, at least :data:`FLOOR_MARGIN` above the deepest surface
+    between the outer sides of the fingers.
+    """
+    d_img = check_depth(depth, camera)
+    _check_args(n, 0.0, mask, d_img.shape)
+    h, w = d_img.shape
+    region = None if mask is None else np.asarray(mask, bool)
+    if region is not None and region.any():
+        radius = mask_margin * pixels_per_metre(camera, np.median(d_img))
+        rows, cols = np.nonzero(ndimage.distance_transform_edt(~region) <= radius)
+        k = rng.integers(len(rows), size=n)
+        u = cols[k] + rng.uniform(-0.5, 0.5, n)
+        v = rows[k] + rng.uniform(-0.5, 0.5, n)
+    else:
+        u = rng.uniform(-0.5, w - 0.5, n)
+        v = rng.uniform(-0.5, h - 0.5, n)
+    angle = rng.uniform(-np.pi / 2, np.pi / 2, n)
+    opening = rng.uniform(gripper.finger_thickness, gripper.max_opening, n)
+    surface = sample_image(d_img, u, v)
+    ppm = pixels_per_metre(camera, surface)
+    half = (opening / 2 + gripper.finger_thickness) * ppm
+    du, dv = half * np.cos(angle), -half * np.sin(angle)
+    floor = _segment_profile(d_img, u - du, v - dv, u + du, v + dv).max(axis=1)
+    grasp_depth = np.minimum(surface + rng.uniform(*depth_offset, size=n), floor - FLOOR_MARGIN)
+    ppm = pixels_per_metre(camera, grasp_depth)
+    return GraspBatch.create(
+        u, v, grasp_depth, opening * ppm, angle, 0.0, gripper.finger_width * ppm
+    )
+
+
+def sample_grasps(
+    depth: np.ndarray,
+    camera: Camera,
+    n: int,
+    rng: np.random.Generator,
+    mask: np.ndarray | None = None,
+    antipodal_fraction: float = 0.5,
+    friction: float = FRICTION,
+    gripper: Gripper = PANDA,
+    mask_margin: float = RANDOM_MARGIN,
+) -> tuple[GraspBatch, np.ndarray]:
+    """``n`` candidates, about ``antipodal_fraction`` antipodal, the rest uniform random.
+
+    Returns the grasps (quality column 0: unscored) and an int8 code per grasp,
+    :data:`ANTIPODAL` or :data:`RANDOM`; where too few antipodal pairs exist, random candidates
+    fill the gap. The same ``rng`` state gives the same candidates.
+    """
+    d_img = check_depth(depth, camera)
+    _check_args(n, antipodal_fraction, mask, d_img.shape)
+    wanted = round(n * antipodal_fraction)
+    anti = antipodal_grasps(d_img, camera, wanted, rng, mask, friction, gripper)
+    rand = random_grasps(d_img, camera, n - len(anti), rng, mask, gripper, mask_margin=mask_margin)
+    codes = np.concatenate(
+        [np.full(len(anti), ANTIPODAL, np.int8), np.full(len(rand), RANDOM, np.int8)]
+    )
+    return GraspBatch.concat([anti, rand]), codes

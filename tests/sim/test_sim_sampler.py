@@ -1,0 +1,174 @@
+"""Candidate samplers on synthetic depth images: antipodal geometry, random coverage, seeding."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ecnn.camera import Camera
+from ecnn.errors import ConfigError, ImageError
+from ecnn.grasp import angle_difference
+from ecnn.sim.analytic import PANDA, pixels_per_metre
+from ecnn.sim.sampler import ANTIPODAL, FLOOR_MARGIN, RANDOM, RANDOM_MARGIN, sample_grasps
+
+from conftest import make_scene
+
+TABLE = 0.6
+CAM = Camera.overhead()
+
+
+def height_scene(height) -> tuple[np.ndarray, np.ndarray]:
+    """Depth and mask of objects on a table at 0.6 m given a height map h(x, y) in metres."""
+    vv, uu = np.mgrid[0 : CAM.height, 0 : CAM.width].astype(float)
+    world = CAM.deproject(uu, vv, np.full(uu.shape, TABLE))
+    h = np.maximum(height(world[..., 0], world[..., 1]), 0.0)
+    return (TABLE - h).astype(np.float32), h > 0
+
+
+def box(sx: float, sy: float, h: float, yaw: float = 0.0, cx: float = 0.0, cy: float = 0.0):
+    """Height map of a box of footprint ``sx`` x ``sy`` turned by ``yaw`` about its centre."""
+
+    def height(x, y):
+        c, s = np.cos(yaw), np.sin(yaw)
+        xr, yr = c * (x - cx) + s * (y - cy), -s * (x - cx) + c * (y - cy)
+        return np.where((np.abs(xr) < sx / 2) & (np.abs(yr) < sy / 2), h, 0.0)
+
+    return height
+
+
+def cylinder(r: float, h: float):
+    """Height map of an upright cylinder of radius ``r`` at the origin."""
+    return lambda x, y: np.where(np.hypot(x, y) < r, h, 0.0)
+
+
+def landing_depths(grasps) -> list[np.ndarray]:
+    """Depth-image values just outside both ends of each grasp rectangle (where fingers land)."""
+    r = grasps.rectangles()
+    axis = (r[:, 1] - r[:, 0]) / np.linalg.norm(r[:, 1] - r[:, 0], axis=1)[:, None]
+    finger = (PANDA.finger_thickness / 2) * pixels_per_metre(CAM, grasps.depth)[:, None]
+    out = []
+    for end, sign in ((r[:, [0, 3]].mean(axis=1), -1), (r[:, [1, 2]].mean(axis=1), 1)):
+        p = np.rint(end + sign * axis * finger).astype(int)
+        out.append((p[:, 0], p[:, 1]))
+    return out
+
+
+def test_antipodal_grasps_straddle_a_box_across_its_short_side():
+    yaw = 0.4
+    depth, mask = height_scene(box(0.04, 0.12, 0.05, yaw))
+    grasps, codes = sample_grasps(depth, CAM, 60, np.random.default_rng(0), mask=mask)
+    anti = grasps[codes == ANTIPODAL]
+    assert len(anti) == 30
+    centre = mask[np.rint(anti.v).astype(int), np.rint(anti.u).astype(int)]
+    assert centre.all()
+    # the long side (12 cm) exceeds the opening: axes lie within the friction cone (45°) of the
+    # short-side normal, whose image angle equals the box yaw (a few more at the rounded corners)
+    off = angle_difference(anti.angle, yaw)
+    assert (off <= np.deg2rad(55)).all() and np.mean(off <= np.pi / 4) >= 0.9
+    for cols, rows in landing_depths(anti):
+        assert (depth[rows, cols] > anti.depth).all()
+    assert (anti.depth > TABLE - 0.05).all() and (anti.depth <= TABLE - FLOOR_MARGIN + 1e-9).all()
+
+
+def test_antipodal_grasps_on_a_cylinder_pass_near_its_axis():
+    r = 0.025
+    depth, mask = height_scene(cylinder(r, 0.06))
+    grasps, codes = sample_grasps(depth, CAM, 40, np.random.default_rng(1), mask, 1.0)
+    assert (codes == ANTIPODAL).all() and len(grasps) == 40
+    centre_u, centre_v, _ = CAM.project(np.zeros(3))
+    axis = np.stack([np.cos(grasps.angle), -np.sin(grasps.angle)], axis=1)
+    rel = np.stack([centre_u - grasps.u, centre_v - grasps.v], axis=1)
+    offset_px = np.abs(rel[:, 0] * axis[:, 1] - rel[:, 1] * axis[:, 0])
+    r_px = r * pixels_per_metre(CAM, TABLE - 0.06)
+    # a chord whose ends have normals within 45° of it passes within r·sin(45°) of the centre
+    assert (offset_px <= r_px * np.sin(np.pi / 4) + 2.0).all()
+
+
+def test_thin_plate_grasps_reach_between_top_and_table():
+    top = TABLE - 0.008
+    depth, mask = height_scene(box(0.03, 0.12, 0.008))
+    grasps, codes = sample_grasps(depth, CAM, 20, np.random.default_rng(2), mask, 1.0)
+    assert (codes == ANTIPODAL).sum() >= 10
+    anti = grasps[codes == ANTIPODAL]
+    assert (anti.depth > top).all() and (anti.depth < TABLE).all()
+
+
+def test_openings_and_jaws_match_the_panda_gripper():
+    depth, mask = height_scene(box(0.05, 0.07, 0.04, 0.2))
+    grasps, codes = sample_grasps(depth, CAM, 200, np.random.default_rng(3), mask)
+    ppm = pixels_per_metre(CAM, grasps.depth)
+    opening = grasps.width / ppm
+    assert (opening > 0).all() and (opening <= PANDA.max_opening + 1e-9).all()
+    np.testing.assert_allclose(grasps.jaw / ppm, PANDA.finger_width)
+    anti = codes == ANTIPODAL
+    # antipodal openings leave room for the fingers beside a 5 cm wide object
+    assert (opening[anti] > 0.05).all()
+
+
+def test_random_grasps_cover_the_image():
+    depth = np.full((300, 300), TABLE, np.float32)
+    grasps, codes = sample_grasps(depth, CAM, 900, np.random.default_rng(4), None, 0.0)
+    assert (codes == RANDOM).all()
+    counts, _, _ = np.histogram2d(grasps.u, grasps.v, bins=3, range=[[0, 300], [0, 300]])
+    assert counts.min() > 50 and counts.max() < 150
+    assert grasps.angle.min() < -1.3 and grasps.angle.max() > 1.3
+    np.testing.assert_allclose(grasps.depth, TABLE - FLOOR_MARGIN)
+
+
+def test_random_grasps_stay_near_the_mask():
+    depth, mask = height_scene(box(0.04, 0.04, 0.03, cx=0.05, cy=0.05))
+    grasps, _ = sample_grasps(depth, CAM, 200, np.random.default_rng(5), mask, 0.0)
+    rows, cols = np.nonzero(mask)
+    margin_px = RANDOM_MARGIN * pixels_per_metre(CAM, TABLE) + 2
+    assert (grasps.u > cols.min() - margin_px).all() and (grasps.u < cols.max() + margin_px).all()
+    assert (grasps.v > rows.min() - margin_px).all() and (grasps.v < rows.max() + margin_px).all()
+
+
+def test_same_seed_same_grasps_other_seed_other_grasps():
+    depth, mask = height_scene(box(0.04, 0.06, 0.05, 0.7))
+    a = sample_grasps(depth, CAM, 50, np.random.default_rng(7), mask)
+    b = sample_grasps(depth, CAM, 50, np.random.default_rng(7), mask)
+    c = sample_grasps(depth, CAM, 50, np.random.default_rng(8), mask)
+    assert a[0] == b[0] and np.array_equal(a[1], b[1])
+    assert not np.array_equal(a[0].data, c[0].data)
+
+
+def test_random_fills_in_when_no_antipodal_pair_exists():
+    wide = height_scene(box(0.2, 0.2, 0.03))[0]  # wider than the gripper in every direction
+    grasps, codes = sample_grasps(wide, CAM, 30, np.random.default_rng(9), None, 0.5)
+    assert len(grasps) == 30 and (codes == RANDOM).all()
+    assert codes.dtype == np.int8
+    flat = np.full((300, 300), TABLE, np.float32)
+    assert len(sample_grasps(flat, CAM, 0, np.random.default_rng(0))[0]) == 0
+
+
+def test_conftest_scene_gives_antipodal_grasps():
+    scene = make_scene(size=64)
+    grasps, codes = sample_grasps(
+        scene.depth, scene.camera, 10, np.random.default_rng(0), scene.mask, 1.0
+    )
+    anti = grasps[codes == ANTIPODAL]
+    assert len(anti) > 0
+    assert scene.mask[np.rint(anti.v).astype(int), np.rint(anti.u).astype(int)].all()
+    # the box is 10 px (6.8 cm) wide along u and 20 px along v: only u-axis grasps fit
+    assert (angle_difference(anti.angle, 0.0) <= np.deg2rad(46)).all()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "name"),
+    [
+        ({"depth": np.full((300, 300), np.nan)}, ImageError, "depth"),
+        ({"depth": np.full((300, 300, 1), TABLE)}, ImageError, "depth"),
+        ({"depth": np.full((200, 300), TABLE)}, ImageError, "depth"),
+        ({"n": -1}, ConfigError, "'n'"),
+        ({"n": 2.5}, ConfigError, "'n'"),
+        ({"mask": np.ones((10, 10), bool)}, ImageError, "mask"),
+        ({"antipodal_fraction": 1.5}, ConfigError, "antipodal_fraction"),
+        ({"camera": "sim"}, ConfigError, "camera"),
+    ],
+)
+def test_bad_input_raises_typed_errors_naming_the_argument(kwargs, error, name):
+    args = {"depth": np.full((300, 300), TABLE), "camera": CAM, "n": 5}
+    args.update(kwargs)
+    with pytest.raises(error, match=name):
+        sample_grasps(rng=np.random.default_rng(0), **args)
