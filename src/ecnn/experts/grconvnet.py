@@ -1,0 +1,78 @@
+"""GR-ConvNet v3 (Kumra et al., IROS 2020): a residual encoder-decoder to grasp maps."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ecnn.experts.ggcnn import HEADS, fused_heads
+
+
+class ResidualBlock(nn.Module):
+    """conv3-BN-ReLU-conv3-BN plus the identity."""
+
+    def __init__(self, channels: int):
+        super().__init__()
+        self.conv1 = nn.Conv2d(channels, channels, 3, padding=1)
+        self.bn1 = nn.BatchNorm2d(channels)
+        self.conv2 = nn.Conv2d(channels, channels, 3, padding=1)
+        self.bn2 = nn.BatchNorm2d(channels)
+
+    def forward(self, x_in: torch.Tensor) -> torch.Tensor:
+        """``x_in`` plus the block's residual."""
+        x = F.relu(self.bn1(self.conv1(x_in)))
+        return self.bn2(self.conv2(x)) + x_in
+
+
+class GRConvNet(nn.Module):
+    """GR-ConvNet v3: 224x224 image (depth then RGB) in, (pos, cos 2θ, sin 2θ, width) maps out.
+
+    ``channels`` is the base width C (16: 479,156 parameters, as the published Cornell model);
+    ``dropout`` is the probability of the dropout applied before each head while training.
+    State-dict keys are the published ones. Weights and activations are kept channels-last and
+    the heads run fused in eval mode (faster on CPU, same numbers).
+    """
+
+    def __init__(self, in_channels: int = 4, channels: int = 16, dropout: float = 0.0):
+        super().__init__()
+        c = channels
+        self.in_channels, self.channels, self.p_dropout = in_channels, channels, dropout
+        self.conv1 = nn.Conv2d(in_channels, c, 9, stride=1, padding=4)
+        self.bn1 = nn.BatchNorm2d(c)
+        self.conv2 = nn.Conv2d(c, 2 * c, 4, stride=2, padding=1)
+        self.bn2 = nn.BatchNorm2d(2 * c)
+        self.conv3 = nn.Conv2d(2 * c, 4 * c, 4, stride=2, padding=1)
+        self.bn3 = nn.BatchNorm2d(4 * c)
+        self.res1 = ResidualBlock(4 * c)
+        self.res2 = ResidualBlock(4 * c)
+        self.res3 = ResidualBlock(4 * c)
+        self.res4 = ResidualBlock(4 * c)
+        self.res5 = ResidualBlock(4 * c)
+        self.conv4 = nn.ConvTranspose2d(4 * c, 2 * c, 4, stride=2, padding=1, output_padding=1)
+        self.bn4 = nn.BatchNorm2d(2 * c)
+        self.conv5 = nn.ConvTranspose2d(2 * c, c, 4, stride=2, padding=2, output_padding=1)
+        self.bn5 = nn.BatchNorm2d(c)
+        self.conv6 = nn.ConvTranspose2d(c, c, 9, stride=1, padding=4)
+        self.pos_output = nn.Conv2d(c, 1, kernel_size=2)
+        self.cos_output = nn.Conv2d(c, 1, kernel_size=2)
+        self.sin_output = nn.Conv2d(c, 1, kernel_size=2)
+        self.width_output = nn.Conv2d(c, 1, kernel_size=2)
+        self.dropout = nn.Dropout(p=dropout)
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d | nn.ConvTranspose2d):
+                nn.init.xavier_uniform_(m.weight, gain=1)
+        self.to(memory_format=torch.channels_last)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Maps ``(pos, cos, sin, width)``, each ``(B, 1, H, W)``, of images ``(B, C, H, W)``."""
+        x = F.relu(self.bn1(self.conv1(x.contiguous(memory_format=torch.channels_last))))
+        x = F.relu(self.bn2(self.conv2(x)))
+        x = F.relu(self.bn3(self.conv3(x)))
+        x = self.res5(self.res4(self.res3(self.res2(self.res1(x)))))
+        x = F.relu(self.bn4(self.conv4(x)))
+        x = F.relu(self.bn5(self.conv5(x)))
+        x = self.conv6(x)
+        if self.training and self.p_dropout > 0:
+            return tuple(getattr(self, f"{h}_output")(self.dropout(x)) for h in HEADS)
+        return fused_heads(self, x)

@@ -1,0 +1,262 @@
+"""The expert registry: ``create(name, weights=...)``, bundled weights and their model cards.
+
+Bundled weights live in ``ecnn/weights/<name>-<tag>.safetensors`` with a JSON model card
+``<name>-<tag>.json`` beside them. A card may hold ``options``: the keyword arguments the
+expert was trained with (architecture width, adapter statistics...); :func:`create` passes them
+to the factory, and the caller's own keyword arguments override them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import safetensors
+import safetensors.torch
+import torch
+from torch import nn
+
+from ecnn.errors import ConfigError, WeightsError
+from ecnn.experts.adapters import CHANNELS, GraspCropAdapter, ImageAdapter, SoftmaxReadout
+from ecnn.experts.base import Expert, GenerativeExpert
+from ecnn.experts.ggcnn import GGCNN
+from ecnn.experts.gqcnn import GQCNN
+from ecnn.experts.grconvnet import GRConvNet
+from ecnn.experts.maps import MapReadout
+from ecnn.fileio import atomic_path, read_json, write_json
+
+WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
+INIT_SEED = 0
+"""Seed of the random initialisation used by ``create(name, weights=None)``."""
+
+Factory = Callable[..., Expert]
+
+
+@dataclass(frozen=True)
+class Weights:
+    """A weight file and its model card: ``tag``, ``file``, its ``sha256`` and ``card``."""
+
+    tag: str
+    file: Path
+    sha256: str
+    card: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_file(cls, path: str | Path, tag: str | None = None) -> Weights:
+        """The record of a ``.safetensors`` file; its card is the ``.json`` beside it, if any."""
+        p = Path(path)
+        if not p.is_file():
+            raise WeightsError(f"{p}: no such weights file")
+        card_path = p.with_suffix(".json")
+        card = read_json(card_path) if card_path.is_file() else {}
+        digest = hashlib.sha256(p.read_bytes()).hexdigest()
+        if card.get("sha256") not in (None, digest):
+            raise WeightsError(f"{p}: sha256 {digest} differs from its model card's")
+        return cls(tag or card.get("tag") or p.stem, p, digest, card)
+
+    def tensors(self) -> dict[str, torch.Tensor]:
+        """The state dict stored in the file."""
+        try:
+            return safetensors.torch.load_file(str(self.file))
+        except (OSError, safetensors.SafetensorError) as e:
+            raise WeightsError(f"{self.file}: not a readable safetensors file: {e}") from e
+
+
+@dataclass(frozen=True)
+class ExpertSpec:
+    """A registered expert: its name, input kind, factory and a one-line description."""
+
+    name: str
+    inputs: str
+    factory: Factory
+    description: str = ""
+
+
+_REGISTRY: dict[str, ExpertSpec] = {}
+
+
+def register(
+    name: str, factory: Factory, *, inputs: str, description: str = "", replace: bool = False
+) -> ExpertSpec:
+    """Register ``factory(**options) -> Expert`` under ``name`` (random init, CPU)."""
+    if inputs not in CHANNELS:
+        raise ConfigError(f"inputs must be one of {sorted(CHANNELS)}, got {inputs!r}")
+    if name in _REGISTRY and not replace:
+        raise ConfigError(f"expert {name!r} is already registered (pass replace=True)")
+    spec = ExpertSpec(name, inputs, factory, description)
+    _REGISTRY[name] = spec
+    return spec
+
+
+def unregister(name: str) -> None:
+    """Remove a registered expert."""
+    _REGISTRY.pop(name, None)
+
+
+def available() -> list[str]:
+    """Registered expert names, sorted."""
+    return sorted(_REGISTRY)
+
+
+def spec(name: str) -> ExpertSpec:
+    """The registration of ``name``; an unknown name raises ConfigError listing the known."""
+    if name not in _REGISTRY:
+        raise ConfigError(f"unknown expert {name!r}; known: {available()}")
+    return _REGISTRY[name]
+
+
+def bundled_weights(name: str, directory: Path | None = None) -> dict[str, Weights]:
+    """Bundled weights of expert ``name`` by tag (files ``<name>-<tag>.safetensors`` in
+    ``directory``, default :data:`WEIGHTS_DIR`)."""
+    directory = WEIGHTS_DIR if directory is None else directory
+    longer = [n for n in _REGISTRY if n != name and n.startswith(name + "-")]
+    found = {}
+    for f in sorted(directory.glob(f"{name}-*.safetensors")):
+        if any(f.stem.startswith(n + "-") for n in longer):
+            continue
+        found[f.stem[len(name) + 1 :]] = Weights.from_file(f, tag=f.stem[len(name) + 1 :])
+    return found
+
+
+def resolve_weights(name: str, weights: str | Path | Weights | None) -> Weights | None:
+    """A Weights record from a record, a bundled tag or a path (None stays None)."""
+    if weights is None or isinstance(weights, Weights):
+        return weights
+    text = str(weights)
+    if isinstance(weights, Path) or os.sep in text or text.endswith(".safetensors"):
+        return Weights.from_file(weights)
+    bundled = bundled_weights(name)
+    if text not in bundled:
+        raise WeightsError(
+            f"expert {name!r} has no bundled weights {text!r}; available: {sorted(bundled)}"
+        )
+    return bundled[text]
+
+
+def load_state(module: nn.Module, tensors: Mapping[str, torch.Tensor], source: str = "") -> None:
+    """Load a state dict strictly; mismatches raise WeightsError naming the keys and shapes."""
+    own = module.state_dict()
+    missing = sorted(set(own) - set(tensors))
+    unexpected = sorted(set(tensors) - set(own))
+    shapes = [
+        f"{k}: file {tuple(tensors[k].shape)} vs model {tuple(own[k].shape)}"
+        for k in sorted(set(own) & set(tensors))
+        if tuple(tensors[k].shape) != tuple(own[k].shape)
+    ]
+    if missing or unexpected or shapes:
+        parts = [f"weights do not fit {type(module).__name__}"]
+        for label, items in (("missing", missing), ("unexpected", unexpected), ("shape", shapes)):
+            if items:
+                more = f" (+{len(items) - 10} more)" if len(items) > 10 else ""
+                parts.append(f"{label}: {', '.join(items[:10])}{more}")
+        raise WeightsError(f"{source}: " * bool(source) + "; ".join(parts))
+    module.load_state_dict(dict(tensors), strict=True)
+
+
+def save_weights(expert: Expert, path: str | Path, card: dict[str, Any] | None = None) -> Weights:
+    """Write the expert's state dict as safetensors plus its model card (``sha256`` filled in).
+
+    The card should hold ``tag`` and ``options`` (the keyword arguments :func:`create` needs
+    to rebuild the expert), besides training facts (command, seed, data, metrics).
+    """
+    p = Path(path)
+    if p.suffix != ".safetensors":
+        raise ConfigError(f"weights file must end in .safetensors, got {p}")
+    state = {k: v.detach().cpu().contiguous() for k, v in expert.module.state_dict().items()}
+    with atomic_path(p) as tmp:
+        safetensors.torch.save_file(state, str(tmp))
+    digest = hashlib.sha256(p.read_bytes()).hexdigest()
+    full = {"expert": expert.name, "tag": p.stem, **(card or {}), "sha256": digest}
+    write_json(p.with_suffix(".json"), full)
+    return Weights(full["tag"], p, digest, full)
+
+
+def create(
+    name: str,
+    weights: str | Path | Weights | None = None,
+    device: str | torch.device = "cpu",
+    threads: int | None = None,
+    **options: Any,
+) -> Expert:
+    """Build a registered expert.
+
+    ``weights``: None (random init with seed :data:`INIT_SEED`), a bundled tag, a path to a
+    ``.safetensors`` file, or a :class:`Weights` record. ``options`` go to the factory on top of
+    the model card's ``options``.
+    """
+    s = spec(name)
+    record = resolve_weights(name, weights)
+    merged = {**(record.card.get("options", {}) if record else {}), **options}
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(INIT_SEED)
+        try:
+            expert = s.factory(**merged)
+        except TypeError as e:
+            raise ConfigError(f"expert {name!r}: bad options {sorted(merged)}: {e}") from e
+    if record is not None:
+        load_state(expert.module, record.tensors(), str(record.file))
+    expert.weights, expert.threads = record, threads
+    return expert.to(device)
+
+
+# --- the four experts ---------------------------------------------------------------------
+
+
+def _ggcnn(crop: int | None = None, invalid_depth: str = "inpaint") -> Expert:
+    return GenerativeExpert(
+        "ggcnn",
+        GGCNN(1),
+        ImageAdapter("depth", 300, crop, invalid_depth),
+        MapReadout(),
+        inputs="depth",
+        config={"arch": "ggcnn", "in_channels": 1},
+    )
+
+
+def _ggcnn_rgb(crop: int | None = None) -> Expert:
+    return GenerativeExpert(
+        "ggcnn-rgb",
+        GGCNN(3),
+        ImageAdapter("rgb", 300, crop),
+        MapReadout(),
+        inputs="rgb",
+        config={"arch": "ggcnn", "in_channels": 3},
+    )
+
+
+def _grconvnet(
+    channels: int = 16,
+    dropout: float = 0.0,
+    crop: int | None = None,
+    invalid_depth: str = "inpaint",
+) -> Expert:
+    return GenerativeExpert(
+        "grconvnet",
+        GRConvNet(4, channels, dropout),
+        ImageAdapter("rgbd", 224, crop, invalid_depth),
+        MapReadout(),
+        inputs="rgbd",
+        config={"arch": "grconvnet3", "in_channels": 4, "channels": channels, "dropout": dropout},
+    )
+
+
+def _gqcnn(crop: int = 96, **adapter: Any) -> Expert:
+    return Expert(
+        "gqcnn",
+        GQCNN(crop),
+        GraspCropAdapter(crop, **adapter),
+        SoftmaxReadout(),
+        inputs="depth",
+        config={"arch": "gqcnn-4.0-pj", "crop": crop},
+        batch_size=256,
+    )
+
+
+register("ggcnn", _ggcnn, inputs="depth", description="GG-CNN on depth (Morrison et al. 2018)")
+register("ggcnn-rgb", _ggcnn_rgb, inputs="rgb", description="GG-CNN on RGB")
+register("gqcnn", _gqcnn, inputs="depth", description="GQ-CNN 4.0-PJ-style grasp classifier")
+register("grconvnet", _grconvnet, inputs="rgbd", description="GR-ConvNet v3 on RGB-D (2020)")
