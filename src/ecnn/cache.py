@@ -15,6 +15,7 @@ cache that was not compacted yet).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 from collections.abc import Callable, Iterable, Sequence
@@ -90,7 +91,7 @@ class ExpertCache:
                 "version": VERSION,
                 "experts": {},
                 "dataset": {
-                    "root": str(getattr(dataset, "root", "")),
+                    "root": str(Path(getattr(dataset, "root", ".")).resolve()),
                     "fingerprint": self.dataset_fp,
                     "scenes": len(dataset),
                 },
@@ -124,20 +125,43 @@ class ExpertCache:
             write_json(self.root / "cache.json", self.manifest)
 
     def build(
-        self, experts: Sequence[Scorer], progress: Callable[[Iterable], Iterable] = lambda it: it
+        self,
+        experts: Sequence[Scorer],
+        progress: Callable[[Iterable], Iterable] = lambda it: it,
+        ray_address: str | None = None,
+        workers: int = 2,
     ) -> dict[str, int]:
-        """Score every missing (expert, scene) pair in this process; returns counts computed."""
+        """Score every missing (expert, scene) pair; returns how many scenes each computed.
+
+        With ``ray_address`` the scenes are scored as Ray tasks (:func:`ecnn.distributed.ray_map`);
+        the experts are then rebuilt on the workers by name and weights
+        (:func:`expert_ref`), and the dataset and weight files must be readable there at the
+        same paths. Chunks are written here, as results arrive.
+        """
         for e in experts:
             self.register(e.name, e.fingerprint)
         todo = sorted({i for e in experts for i in self.missing(e.fingerprint)})
         computed = {e.name: 0 for e in experts}
-        for i in progress(todo):
-            sample = self.dataset[i]
-            grasps, _ = sample.labelled_grasps()
-            for e in experts:
-                if not self._has_chunk(e.fingerprint, sample.scene_id):
-                    self.write(e.fingerprint, sample.scene_id, grasps, e.score(sample, grasps))
-                    computed[e.name] += 1
+        if ray_address is None:
+            results: Iterable[tuple[str, GraspBatch, dict[str, np.ndarray]]] = (
+                _score_scene(self.dataset[i], experts, self._has_chunk) for i in todo
+            )
+        else:
+            from ecnn.distributed import ray_map
+
+            shared = ([expert_ref(e) for e in experts], str(self.manifest["dataset"]["root"]))
+            results = ray_map(_score_remote, shared, todo, ray_address, workers)
+        by_fp = {e.fingerprint: e.name for e in experts}
+        for scene_id, grasps, outputs in progress(results):
+            for fp, q in outputs.items():
+                if fp not in by_fp:
+                    raise CacheError(
+                        f"a Ray worker built expert fingerprint {fp}, expected one "
+                        f"of {sorted(by_fp)}: are the weights the same there?"
+                    )
+                if not self._has_chunk(fp, scene_id):
+                    self.write(fp, scene_id, grasps, q)
+                    computed[by_fp[fp]] += 1
         for e in experts:
             self.compact(e.fingerprint)
         return computed
@@ -221,3 +245,43 @@ class ExpertCache:
                 "complete": len(index) == len(self.dataset),
             }
         return {"root": str(self.root), "dataset": self.manifest["dataset"], "experts": experts}
+
+
+def _score_scene(
+    sample: Sample,
+    experts: Sequence[Scorer],
+    has_chunk: Callable[[str, str], bool] = lambda fp, sid: False,
+) -> tuple[str, GraspBatch, dict[str, np.ndarray]]:
+    grasps, _ = sample.labelled_grasps()
+    outputs = {
+        e.fingerprint: e.score(sample, grasps)
+        for e in experts
+        if not has_chunk(e.fingerprint, sample.scene_id)
+    }
+    return sample.scene_id, grasps, outputs
+
+
+def expert_ref(expert: Any) -> tuple[str, str | None]:
+    """(name, weights) that rebuild an expert elsewhere: a bundled tag, else the file path."""
+    from ecnn.experts import bundled_weights
+
+    w = expert.weights
+    if w is None:
+        return expert.name, None
+    return expert.name, w.tag if w.tag in bundled_weights(expert.name) else str(w.file.resolve())
+
+
+@functools.lru_cache(maxsize=4)
+def _remote_experts(refs: tuple[tuple[str, str | None], ...]) -> list[Any]:
+    from ecnn.experts import create
+
+    return [create(name, weights=weights) for name, weights in refs]
+
+
+def _score_remote(
+    shared: tuple[list[tuple[str, str | None]], str], index: int
+) -> tuple[str, GraspBatch, dict[str, np.ndarray]]:
+    from ecnn.data import open_dataset
+
+    refs, root = shared
+    return _score_scene(open_dataset(root)[index], _remote_experts(tuple(refs)))

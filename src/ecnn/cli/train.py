@@ -5,8 +5,10 @@ from __future__ import annotations
 import argparse
 import os
 import shlex
+from pathlib import Path
 from typing import Any
 
+from ecnn.cli.cache import DEFAULT_EXPERTS
 from ecnn.cli.common import add_command
 from ecnn.sim.analytic import ROBUST_THRESHOLD
 from ecnn.train.examples import LABELS
@@ -56,9 +58,55 @@ def _expert(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     return card, text
 
 
+def _gate_command(args: argparse.Namespace, given: dict[str, Any]) -> str:
+    parts = [
+        "ecnn",
+        "train",
+        "gate",
+        args.kind,
+        "--data",
+        args.data,
+        "--out",
+        args.out,
+        "--experts",
+        args.experts,
+    ]
+    parts += ["--cache", args.cache] if args.cache else []
+    parts += ["--calibrate"] if args.calibrate else []
+    for key, value in given.items():
+        parts += [f"--{key}", str(value)]
+    return shlex.join(parts)
+
+
+def _gate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    from ecnn.train.gates import GateTrainConfig, train_gate
+
+    given = {
+        k: getattr(args, k)
+        for k in ("epochs", "seed", "lr", "patience", "objects", "weights", "size")
+        if getattr(args, k) is not None
+    }
+    config = GateTrainConfig(
+        kind=args.kind,
+        data=args.data,
+        cache=args.cache or str(Path(args.data) / "cache"),
+        out=args.out,
+        experts=[e.strip() for e in args.experts.split(",") if e.strip()],
+        calibrate=args.calibrate,
+        command=_gate_command(args, given),
+        **given,
+    )
+    card = train_gate(config)
+    text = (
+        f"wrote {args.out}: {card['kind']} combiner, validation accuracy "
+        f"{card['validation']['accuracy']:.4f} on {card['grasps']['validation']} grasps"
+    )
+    return card, text
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``train`` command group."""
-    group = sub.add_parser("train", help="train experts")
+    group = sub.add_parser("train", help="train experts and gates")
     cmds = group.add_subparsers(dest="train_command", required=True, metavar="COMMAND")
     p = add_command(
         cmds,
@@ -90,3 +138,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="continue from the checkpoint beside --out (OUT with suffix .ckpt)",
     )
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    p = add_command(cmds, "gate", _gate, "train a gate (combiner) from the expert-output cache")
+    p.add_argument("kind", help="average, constant, image, grasp-image or stacking")
+    p.add_argument("--data", required=True, help="gate-train dataset folder")
+    p.add_argument("--cache", help="expert-output cache (default DATA/cache)")
+    p.add_argument("--out", required=True, help="output ensemble .safetensors (+ .json card)")
+    p.add_argument("--experts", default=DEFAULT_EXPERTS, help="comma-separated expert names")
+    p.add_argument("--weights", help="weights tag of the experts (default: their default)")
+    p.add_argument(
+        "--calibrate",
+        action="store_true",
+        help="Platt-calibrate each expert on the gate-train split first",
+    )
+    p.add_argument("--objects", help="only these objects (default: all in --data)")
+    p.add_argument("--epochs", type=int, help="most epochs (default 40)")
+    p.add_argument("--seed", type=int, help="seed (default 0)")
+    p.add_argument("--lr", type=float, help="Adam learning rate (default 3e-3)")
+    p.add_argument("--patience", type=int, help="early-stopping patience in epochs (default 6)")
+    p.add_argument("--size", type=int, help="gate input size, 64-128 for grasp-image (64)")

@@ -42,14 +42,18 @@ class _CNNGate(Gate):
 
 
 class ImageGate(_CNNGate):
-    """ImECNN: weights from the whole RGB-D image, downsampled to ``size`` x ``size``."""
+    """ImECNN: weights from the whole RGB-D image, downsampled to ``size`` x ``size``.
+
+    The input is one image ``(1, 4, size, size)`` for all ``n`` grasps of a scene, or one image
+    per grasp ``(n, 4, size, size)`` (training batches mixing scenes).
+    """
 
     kind = "image"
     input_kind = "image"
 
     def logits(self, x: torch.Tensor | None, n: int) -> torch.Tensor:
-        if x is None or x.ndim != 4 or x.shape[0] != 1:
-            raise ValueError("ImageGate needs one (1, 4, size, size) image tensor")
+        if x is None or x.ndim != 4 or x.shape[0] not in (1, n):
+            raise ValueError(f"ImageGate needs a (1, 4, size, size) or ({n}, 4, size, size) image")
         return self.head(self.trunk(x)).expand(n, -1)
 
 

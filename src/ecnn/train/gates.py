@@ -1,0 +1,243 @@
+"""Gate training: binary cross-entropy of ``sum_i g_i y_i`` on labelled grasps, experts frozen.
+
+Expert opinions come only from the :class:`~ecnn.cache.ExpertCache`; the gate's own inputs (the
+image, or a crop per grasp) are computed once from the scenes. The gate-train objects must be
+disjoint from every expert's training objects (a gate trained on the experts' own training
+scenes learns their over-fitting), and none may be in the reserved hold-out.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from ecnn.cache import ExpertCache
+from ecnn.data import open_dataset
+from ecnn.ensemble import Ensemble
+from ecnn.errors import ConfigError
+from ecnn.evaluate.metrics import accuracy
+from ecnn.experts import Expert, create
+from ecnn.gating import GATES, Gate, combine
+from ecnn.gating import create as create_gate
+from ecnn.gating.calibration import PlattCalibration, Stacking
+from ecnn.gating.inputs import gate_input
+from ecnn.train.scenes import select_scenes
+
+log = logging.getLogger(__name__)
+KINDS = (*GATES, "stacking")
+
+
+@dataclass
+class GateTrainConfig:
+    """Settings of ``ecnn train gate`` (see the command's help)."""
+
+    kind: str
+    data: str
+    cache: str
+    out: str
+    experts: list[str] = field(default_factory=lambda: ["ggcnn", "ggcnn-rgb", "gqcnn", "grconvnet"])
+    weights: str | None = None
+    calibrate: bool = False
+    objects: str | None = None
+    epochs: int = 40
+    seed: int = 0
+    lr: float = 3e-3
+    batch_size: int = 128
+    patience: int = 6
+    val_fraction: float = 0.2
+    size: int = 64
+    command: str = ""
+
+
+@dataclass
+class GateData:
+    """Expert qualities ``q (N, n)``, labels ``y (N,)``, the scene of each grasp, and the gate
+    inputs ``x`` with ``rows``: grasp k's input is ``x[rows[k]]`` (one image per scene is kept
+    for the image gate, one crop per grasp for the grasp-image gate)."""
+
+    q: np.ndarray
+    y: np.ndarray
+    scene: np.ndarray
+    x: torch.Tensor | None
+    rows: np.ndarray
+
+    def inputs(self, grasps: np.ndarray) -> torch.Tensor | None:
+        """The gate inputs of the grasps at positions ``grasps``."""
+        return None if self.x is None else self.x[self.rows[grasps]]
+
+
+def check_disjoint(experts: list[Expert], objects: list[str]) -> None:
+    """Refuse gate-train objects that an expert's model card says it trained on."""
+    for e in experts:
+        card = e.weights.card if e.weights is not None else {}
+        trained = set(card.get("objects", {}).get("train", [])) | set(
+            card.get("objects", {}).get("validation", [])
+        )
+        shared = sorted(trained & set(objects))
+        if shared:
+            raise ConfigError(
+                f"--data: gate-train objects {shared[:5]} were used to train expert "
+                f"{e.name} ({len(shared)} shared); use disjoint objects"
+            )
+
+
+def collect(
+    cache: ExpertCache,
+    experts: list[Expert],
+    indices: list[int],
+    gate: Gate | None,
+    calibration: PlattCalibration | None = None,
+) -> GateData:
+    """Gather the cached expert opinions, labels and gate inputs of the given scenes."""
+    qs, ys, scenes, xs, rows = [], [], [], [], []
+    fps = [e.fingerprint for e in experts]
+    n_inputs = 0
+    for i in tqdm(indices, desc="gate inputs", leave=False, disable=None):
+        sample = cache.dataset[i]
+        grasps, y = sample.labelled_grasps()
+        if len(grasps) == 0:
+            continue
+        qs.append(cache.outputs(fps, sample.scene_id, grasps))
+        ys.append(y)
+        scenes.append(np.full(len(y), i))
+        if gate is not None and gate.input_kind != "none":
+            x = gate_input(gate, sample, grasps)
+            xs.append(x)
+            rows.append(n_inputs + (np.zeros(len(y), int) if len(x) == 1 else np.arange(len(y))))
+            n_inputs += len(x)
+    if not qs:
+        raise ConfigError(
+            f"--data {cache.manifest['dataset']['root']}: "
+            "no labelled grasps in the selected scenes"
+        )
+    q = np.concatenate(qs).astype(np.float64)
+    q = calibration(q) if calibration is not None else q
+    y = np.concatenate(ys)
+    return GateData(
+        q,
+        y,
+        np.concatenate(scenes),
+        torch.cat(xs) if xs else None,
+        np.concatenate(rows) if rows else np.zeros(len(y), int),
+    )
+
+
+def _loss(gate: Gate, data: GateData, rows: np.ndarray) -> torch.Tensor:
+    w = gate(data.inputs(rows), len(rows))
+    p = combine(w, torch.from_numpy(data.q[rows]).float()).clamp(1e-4, 1 - 1e-4)
+    return torch.nn.functional.binary_cross_entropy(p, torch.from_numpy(data.y[rows]).float())
+
+
+def _predict(gate: Gate, data: GateData) -> np.ndarray:
+    gate.eval()
+    out = []
+    with torch.inference_mode():
+        for rows in np.array_split(np.arange(len(data.y)), max(1, len(data.y) // 1024)):
+            w = gate(data.inputs(rows), len(rows))
+            out.append(combine(w, torch.from_numpy(data.q[rows]).float()))
+    return torch.cat(out).double().numpy()
+
+
+def fit_gate(
+    gate: Gate, train: GateData, val: GateData, config: GateTrainConfig
+) -> list[dict[str, float]]:
+    """Adam on the training grasps, early stopping on validation loss; the best state is kept."""
+    history: list[dict[str, float]] = []
+    if not any(p.requires_grad for p in gate.parameters()):
+        return history
+    gen = torch.Generator().manual_seed(config.seed)
+    opt = torch.optim.Adam(gate.parameters(), lr=config.lr)
+    best, best_state, waited = float("inf"), None, 0
+    for epoch in tqdm(range(config.epochs), desc=f"train {gate.kind} gate", disable=None):
+        gate.train()
+        order = torch.randperm(len(train.y), generator=gen).numpy()
+        losses = []
+        for start in range(0, len(order), config.batch_size):
+            opt.zero_grad()
+            loss = _loss(gate, train, order[start : start + config.batch_size])
+            loss.backward()
+            opt.step()
+            losses.append(loss.item())
+        gate.eval()
+        with torch.inference_mode():
+            val_loss = float(
+                np.mean(
+                    [
+                        _loss(gate, val, r).item()
+                        for r in np.array_split(np.arange(len(val.y)), max(1, len(val.y) // 1024))
+                    ]
+                )
+            )
+        history.append({"epoch": epoch, "train_loss": float(np.mean(losses)), "val_loss": val_loss})
+        if val_loss < best - 1e-5:
+            best, waited = val_loss, 0
+            best_state = {k: v.detach().clone() for k, v in gate.state_dict().items()}
+        else:
+            waited += 1
+            if waited >= config.patience:
+                break
+    if best_state is not None:
+        gate.load_state_dict(best_state)
+    return history
+
+
+def train_gate(config: GateTrainConfig) -> dict[str, Any]:
+    """Train one combiner from the cache and save it as an ensemble file; returns its card."""
+    if config.kind not in KINDS:
+        raise ConfigError(f"gate kind {config.kind!r} unknown; known: {', '.join(KINDS)}")
+    torch.manual_seed(config.seed)
+    dataset = open_dataset(config.data)
+    cache = ExpertCache(config.cache, dataset)
+    experts = [
+        create(name) if config.weights is None else create(name, weights=config.weights)
+        for name in config.experts
+    ]
+    train_idx, val_idx, objects = select_scenes(
+        dataset, config.seed, config.val_fraction, config.objects
+    )
+    check_disjoint(experts, objects["train"] + objects["validation"])
+    gate = (
+        None
+        if config.kind == "stacking"
+        else create_gate(
+            config.kind,
+            len(experts),
+            **({"size": config.size} if config.kind in ("image", "grasp-image") else {}),
+        )
+    )
+    raw_train = collect(cache, experts, train_idx, None)
+    calibration = PlattCalibration.fit(raw_train.q, raw_train.y) if config.calibrate else None
+    train = collect(cache, experts, train_idx, gate, calibration)
+    val = collect(cache, experts, val_idx, gate, calibration)
+    if gate is None:
+        combiner: Gate | Stacking = Stacking.fit(train.q, train.y)
+        history: list[dict[str, float]] = []
+        predicted = combiner(val.q)
+    else:
+        history = fit_gate(gate, train, val, config)
+        combiner, predicted = gate, _predict(gate, val)
+    ensemble = Ensemble(experts, combiner, calibration)
+    card = {
+        "kind": ensemble.kind,
+        "command": config.command,
+        "seed": config.seed,
+        "data": str(config.data),
+        "objects": objects,
+        "config": asdict(config),
+        "grasps": {"train": len(train.y), "validation": len(val.y)},
+        "validation": {"accuracy": accuracy(predicted, val.y), "epochs": len(history)},
+        "history": history,
+    }
+    ensemble.save(config.out, extra={"training": card})
+    log.info(
+        "saved %s ensemble to %s (validation accuracy %.3f)",
+        ensemble.kind,
+        config.out,
+        card["validation"]["accuracy"],
+    )
+    return card

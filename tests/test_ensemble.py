@@ -1,0 +1,97 @@
+"""The ensemble: combination, parallel scoring, one forward pass per image, save/load."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from conftest import make_scene
+
+from ecnn.ensemble import Ensemble
+from ecnn.errors import ConfigError, WeightsError
+from ecnn.experts import create
+from ecnn.gating import create as create_gate
+from ecnn.gating.calibration import PlattCalibration, Stacking
+
+
+@pytest.fixture(scope="module")
+def experts():
+    return [create("ggcnn"), create("gqcnn")]
+
+
+@pytest.fixture
+def scene():
+    return make_scene(size=96, n_grasps=12)
+
+
+def test_average_is_the_mean_and_weights_sum_to_one(experts, scene):
+    ens = Ensemble(experts, create_gate("average", 2))
+    out = ens.score(scene, scene.grasps)
+    assert out.quality.shape == (12,) and out.experts.shape == (12, 2)
+    assert np.allclose(out.weights.sum(axis=1), 1.0)
+    assert np.allclose(out.quality, out.experts.mean(axis=1))
+    for k, e in enumerate(experts):
+        assert np.allclose(out.experts[:, k], e.score(scene, scene.grasps))
+
+
+@pytest.mark.parametrize("kind", ["image", "grasp-image"])
+def test_parallel_equals_sequential(experts, scene, kind):
+    torch.manual_seed(3)
+    gate = create_gate(kind, 2)
+    torch.nn.init.normal_(gate.head[1].weight)  # not at the averaging start
+    par = Ensemble(experts, gate, workers=2).score(scene, scene.grasps)
+    seq = Ensemble(experts, gate, workers=1).score(scene, scene.grasps)
+    assert np.allclose(par.quality, seq.quality) and np.allclose(par.weights, seq.weights)
+    assert not np.allclose(par.weights, 0.5)  # input-dependent weights
+    assert np.allclose(par.quality, (par.weights * par.experts).sum(axis=1))
+
+
+def test_generative_expert_runs_once_per_image(experts, scene):
+    calls = []
+    hook = experts[0].module.register_forward_hook(lambda *a: calls.append(1))
+    try:
+        ens = Ensemble(experts, create_gate("average", 2))
+        ens.score(scene, scene.grasps)
+        assert len(calls) == 1
+        grasps, ranked = ens.propose(scene, scene.grasps, k=3)
+        assert len(calls) == 2
+    finally:
+        hook.remove()
+    assert len(scene.grasps) <= len(grasps) <= len(scene.grasps) + 3
+    assert np.all(np.diff(ranked.quality) <= 1e-12)
+    assert np.allclose(grasps.quality, ranked.quality)
+
+
+def test_combine_from_given_qualities_and_stacking(experts, scene):
+    rng = np.random.default_rng(0)
+    q = rng.uniform(0, 1, (12, 2))
+    y = (q[:, 1] > 0.5).astype(int)
+    stack = Ensemble(experts, Stacking.fit(q, y)).combine(scene, scene.grasps, q)
+    assert stack.weights is None and ((stack.quality > 0.5) == y).mean() >= 0.9
+    cal = PlattCalibration.fit(q, y)
+    ens = Ensemble(experts, create_gate("average", 2), cal)
+    assert ens.kind == "calibrated"
+    assert np.allclose(ens.combine(scene, scene.grasps, q).quality, cal(q).mean(axis=1))
+    with pytest.raises(ConfigError, match="qualities must be"):
+        ens.combine(scene, scene.grasps, q[:, :1])
+
+
+def test_save_load_round_trip_and_refusals(tmp_path, experts, scene):
+    torch.manual_seed(1)
+    gate = create_gate("grasp-image", 2)
+    torch.nn.init.normal_(gate.head[1].weight)
+    ens = Ensemble(experts, gate)
+    ens.save(tmp_path / "ens.safetensors")
+    back = Ensemble.load(tmp_path / "ens.safetensors")
+    assert back.kind == "grasp-image" and back.names == ["ggcnn", "gqcnn"]
+    a, b = ens.score(scene, scene.grasps), back.score(scene, scene.grasps)
+    assert np.allclose(a.quality, b.quality) and np.allclose(a.weights, b.weights)
+    with pytest.raises(WeightsError, match="trained for other experts"):
+        Ensemble.load(tmp_path / "ens.safetensors", experts=[experts[1], experts[0]])
+    other = create("ggcnn")
+    torch.nn.init.zeros_(other.module.conv1.bias)
+    torch.nn.init.ones_(other.module.conv1.bias)
+    with pytest.raises(WeightsError, match="ggcnn"):
+        Ensemble.load(tmp_path / "ens.safetensors", experts=[other, experts[1]])
+    with pytest.raises(ConfigError, match="for 2 experts"):
+        Ensemble(experts[:1], gate)
