@@ -5,13 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from conftest import make_scene
 
 from ecnn.ensemble import Ensemble
 from ecnn.errors import ConfigError, WeightsError
 from ecnn.experts import create
 from ecnn.gating import create as create_gate
 from ecnn.gating.calibration import PlattCalibration, Stacking
+
+from conftest import make_scene
 
 
 @pytest.fixture(scope="module")
