@@ -1,0 +1,115 @@
+"""Simulator throughput, printed as one JSON document.
+
+Floating-hand trials per second on one core (one object, no rendering), then dataset generation
+(render + sampling + analytic label + physics labels + writing) with 1 and 2 local workers and as
+Ray tasks on 2 CPUs: trials/s, labelled images/s and the scaling efficiency
+(rate with 2 workers / (2 x rate with 1)). Ray start-up is outside the timed part; the process
+pool's start-up is inside it. ``cpu_s`` / ``trials_per_cpu_s`` (local runs) count CPU time, so
+they stay meaningful on a machine shared with other jobs, where wall-clock scaling does not.
+The default run takes one to two minutes on 2 cores.
+
+    .venv/bin/python benchmarks/sim_throughput.py [--scenes 24] [--grasps-per-scene 16]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pybullet as p
+
+from ecnn.camera import GripperPose
+from ecnn.sim.generate import generate
+from ecnn.sim.hand import FloatingHand
+from ecnn.sim.objects import parse_objects
+from ecnn.sim.scene import SceneConfig, SimScene
+
+
+def hand_trials(n: int) -> dict[str, Any]:
+    """Rate of floating-hand trials on a resting cube, restored between trials.
+
+    ``cpu_ms_per_trial`` is process CPU time: what one free core would need, whatever the load.
+    """
+    with SimScene(SceneConfig(randomize=False, sensor=None)) as scene:
+        hand = FloatingHand(scene.client)
+        obj = scene.drop(parse_objects("cube")[0], np.random.default_rng(0))
+        state = scene.save()
+        rng = np.random.default_rng(1)
+        start, cpu, outcomes = time.perf_counter(), time.process_time(), []
+        for _ in range(n):
+            scene.restore(state)
+            xy = np.array(obj.position[:2]) + rng.normal(0, 0.01, 2)
+            pose = GripperPose(np.array([*xy, 0.035]), float(rng.uniform(-1.5, 1.5)), 0.08)
+            outcomes.append(int(hand.execute(pose, obj.body).outcome))
+        wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+    return {
+        "trials": n,
+        "trials_per_s": n / wall,
+        "ms_per_trial": 1000 * wall / n,
+        "cpu_ms_per_trial": 1000 * cpu / n,
+        "success_rate": float(np.mean(np.array(outcomes) == 1)),
+    }
+
+
+def _cpu_s() -> float:
+    """CPU seconds used by this process and its finished child processes."""
+    own, children = (
+        resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+    )
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def run(scenes: int, grasps: int, objects: str, ray: bool) -> dict[str, Any]:
+    """The benchmark document."""
+    doc: dict[str, Any] = {
+        "scenes": scenes,
+        "grasps_per_scene": grasps,
+        "objects": objects,
+        "hand_one_core": hand_trials(4 * grasps),
+    }
+    backends: list[tuple[str, dict[str, Any]]] = [("workers_1", {"workers": 1})]
+    backends.append(("workers_2", {"workers": 2}))
+    if ray:
+        import ray as ray_lib
+
+        ray_lib.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+        backends.append(("ray_2", {"workers": 2, "ray_address": "auto"}))
+    try:
+        for name, options in backends:
+            cpu = _cpu_s()
+            with tempfile.TemporaryDirectory() as tmp:
+                s = generate(Path(tmp) / name, objects, scenes, grasps, progress=False, **options)
+            doc[name] = {k: s[k] for k in ("trials_per_s", "images_per_s", "wall_s", "grasps")}
+            if "ray_address" not in options:  # Ray workers are not our children: not counted
+                doc[name]["cpu_s"] = _cpu_s() - cpu
+                doc[name]["trials_per_cpu_s"] = s["grasps"] / doc[name]["cpu_s"]
+    finally:
+        if ray:
+            ray_lib.shutdown()
+    one = doc["workers_1"]["trials_per_s"]
+    doc["scaling_efficiency_2_workers"] = doc["workers_2"]["trials_per_s"] / (2 * one)
+    if ray:
+        doc["scaling_efficiency_ray_2"] = doc["ray_2"]["trials_per_s"] / (2 * one)
+    doc["pybullet_api"] = p.getAPIVersion()
+    return doc
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", type=int, default=24)
+    parser.add_argument("--grasps-per-scene", type=int, default=16)
+    parser.add_argument("--objects", default="expert-train")
+    parser.add_argument("--no-ray", action="store_true", help="skip the Ray run")
+    args = parser.parse_args()
+    doc = run(args.scenes, args.grasps_per_scene, args.objects, not args.no_ray)
+    print(json.dumps(doc, indent=1, sort_keys=True))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,70 @@
+"""``ecnn sim ...``: physics-labelled grasp datasets from the PyBullet simulator."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from ecnn.cli.common import add_command
+
+
+def _generate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    from ecnn.sim.generate import generate
+
+    summary = generate(
+        args.out,
+        args.objects,
+        args.scenes,
+        args.grasps_per_scene,
+        seed=args.seed,
+        workers=args.workers,
+        ray_address=args.ray,
+        antipodal_fraction=args.antipodal_fraction,
+        robot=args.robot,
+    )
+
+    def pct(x: float | None) -> str:
+        return "n/a" if x is None else f"{100 * x:.1f} %"
+
+    text = (
+        f"{summary['scenes']} scenes, {summary['grasps']} grasps in {summary['out']}\n"
+        f"success: antipodal {pct(summary['success_rate_antipodal'])}, "
+        f"random {pct(summary['success_rate_random'])}; invalid {pct(summary['invalid'])}\n"
+        f"{summary['scenes_new']} new scenes in {summary['wall_s']:.1f} s"
+    )
+    return summary, text
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``sim`` command group."""
+    group = sub.add_parser("sim", help="simulate grasps and generate labelled datasets")
+    cmds = group.add_subparsers(dest="sim_command", required=True, metavar="COMMAND")
+    p = add_command(
+        cmds, "generate", _generate, "generate (or continue) a physics-labelled grasp dataset"
+    )
+    p.add_argument("--out", required=True, help="dataset folder (created, or continued)")
+    p.add_argument(
+        "--objects",
+        required=True,
+        help="object spec: random:A-B, named objects, set names (expert-train, gate-train, "
+        "test, trial, holdout, ...) or .urdf paths, comma-separated",
+    )
+    p.add_argument("--scenes", type=int, required=True, help="number of scenes")
+    p.add_argument("--grasps-per-scene", type=int, required=True, help="candidates per scene")
+    p.add_argument("--seed", type=int, default=0, help="job seed (default 0)")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    p.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        default=None,
+        help="run as Ray tasks on this cluster ('auto', 'host:port'; 'local' starts one)",
+    )
+    p.add_argument(
+        "--antipodal-fraction",
+        type=float,
+        default=0.5,
+        help="share of antipodal candidates, the rest uniform random (default 0.5)",
+    )
+    p.add_argument(
+        "--robot", choices=("hand", "arm"), default="hand", help="floating hand or 7-DoF arm"
+    )

@@ -1,0 +1,310 @@
+"""Physics-labelled grasp datasets: scenes x candidate grasps, on local processes or Ray.
+
+Scene ``i`` of a job draws everything (object, drop pose, colours, sensor noise, candidates,
+analytic perturbations) from ``SeedSequence([seed, i])`` and runs in a fresh PyBullet client, so
+its content depends only on ``(seed, i)`` and the settings, never on the worker count or order.
+Scenes are written with :class:`~ecnn.data.store.SceneWriter` as they finish; a rerun with the
+same settings skips the scenes already written and continues.
+
+Each scene file holds RGB, depth, mask, camera, the object (id, URDF, scale, pose in ``meta``),
+the candidates with their physics label (``labels``: success 1 / failure 0 / invalid -1), their
+analytic label (``grasp_info["analytic"]``), the sampler that made them (``grasp_info["sampler"]``:
+0 antipodal, 1 random) and the object's rise (``grasp_info["lift"]``); successes and failures are
+also stored as rectangles (``positives``/``negatives``).
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import signal
+import socket
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from ecnn.data.sample import FAILURE, INVALID, SUCCESS, Sample
+from ecnn.data.store import SceneStore, SceneWriter
+from ecnn.errors import ConfigError
+from ecnn.sim.analytic import analytic_quality
+from ecnn.sim.arm import PandaArm
+from ecnn.sim.hand import FloatingHand
+from ecnn.sim.objects import ObjectSpec, parse_objects
+from ecnn.sim.sampler import ANTIPODAL, RANDOM, sample_grasps
+from ecnn.sim.scene import SceneConfig, SimScene
+
+log = logging.getLogger(__name__)
+
+ROBOTS = ("hand", "arm")
+
+
+@dataclass(frozen=True)
+class Job:
+    """Everything a worker needs to simulate any scene of a dataset."""
+
+    objects: tuple[ObjectSpec, ...]
+    grasps_per_scene: int
+    seed: int
+    antipodal_fraction: float = 0.5
+    robot: str = "hand"
+    scene: SceneConfig = field(default_factory=SceneConfig)
+
+    def meta(self, spec: str) -> dict[str, Any]:
+        """The dataset-level metadata (a resumed folder must have the same)."""
+        return {
+            "generator": "ecnn.sim.generate",
+            "objects": spec,
+            "grasps_per_scene": self.grasps_per_scene,
+            "seed": self.seed,
+            "antipodal_fraction": self.antipodal_fraction,
+            "robot": self.robot,
+            "scene": self.scene.to_dict(),
+            "holdout": any(o.is_holdout for o in self.objects),
+        }
+
+
+def scene_id(index: int) -> str:
+    """The id of scene ``index`` in a generated dataset."""
+    return f"scene{index:06d}"
+
+
+def scene_rng(seed: int, index: int) -> np.random.Generator:
+    """The random generator of scene ``index`` of a job seeded with ``seed``."""
+    return np.random.default_rng(np.random.SeedSequence([seed, index]))
+
+
+def _robot(name: str, client: int) -> FloatingHand | PandaArm:
+    return PandaArm(client) if name == "arm" else FloatingHand(client)
+
+
+def simulate_scene(job: Job, index: int) -> Sample:
+    """Render scene ``index`` of ``job`` and label its candidate grasps by physics."""
+    rng = scene_rng(job.seed, index)
+    spec = job.objects[int(rng.integers(len(job.objects)))]
+    with SimScene(job.scene) as sim:
+        robot = _robot(job.robot, sim.client)
+        obj = sim.drop(spec, rng)
+        robot.park()
+        sample = sim.observe(obj, rng)
+        grasps, sampler = sample_grasps(
+            sample.depth,
+            sim.camera,
+            job.grasps_per_scene,
+            rng,
+            mask=sample.mask,
+            antipodal_fraction=job.antipodal_fraction,
+        )
+        analytic = analytic_quality(sample.depth, sim.camera, grasps, rng)
+        state = sim.save()
+        results = []
+        for pose in sim.camera.to_world(grasps):
+            sim.restore(state)
+            results.append(robot.execute(pose, obj.body))
+        if hasattr(robot, "close"):  # the arm holds a private kinematics client
+            robot.close()
+    labels = np.array([int(r.outcome) for r in results], dtype=np.int8)
+    sample.meta.update(
+        seed=[job.seed, index],
+        steps=int(sum(r.steps for r in results)),
+        reasons=[r.reason for r in results],
+    )
+    return sample.replace(
+        scene_id=scene_id(index),
+        grasps=grasps,
+        labels=labels,
+        positives=grasps[labels == SUCCESS].rectangles(),
+        negatives=grasps[labels == FAILURE].rectangles(),
+        grasp_info={
+            "analytic": np.asarray(analytic, dtype=np.float32),
+            "sampler": np.asarray(sampler, dtype=np.int8),
+            "lift": np.array([r.lift_m for r in results], dtype=np.float32),
+        },
+    )
+
+
+# --- backends --------------------------------------------------------------------------------
+def _worker_init() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.dup2(2, 1)  # PyBullet's C code prints to stdout; keep the CLI's stdout for JSON.
+
+
+def _run_local(job: Job, indices: Sequence[int], workers: int) -> Iterator[Sample]:
+    if workers == 1:
+        for i in indices:
+            yield simulate_scene(job, i)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init) as pool:
+        futures = [pool.submit(simulate_scene, job, i) for i in indices]
+        try:
+            for future in as_completed(futures):
+                yield future.result()
+        finally:  # interrupted or failed: drop the scenes not started, finish the running ones
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _ray_ready() -> bool:
+    """Whether Ray is imported and initialised in this process."""
+    ray = sys.modules.get("ray")
+    return ray is not None and ray.is_initialized()
+
+
+def _check_reachable(address: str) -> None:
+    """Fail fast (Ray itself retries for minutes) when ``host:port`` does not answer."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=5).close()
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"--ray {address!r}: cannot reach the Ray cluster: {e}") from e
+
+
+def _run_ray(job: Job, indices: Sequence[int], address: str, workers: int) -> Iterator[Sample]:
+    try:
+        import ray
+    except ImportError as e:
+        raise ConfigError("--ray needs the 'ray' extra: pip install 'ecnn[ray]'") from e
+    started = not ray.is_initialized()
+    if started:
+        local = address == "local"
+        try:
+            ray.init(
+                address=None if local else address,
+                num_cpus=workers if local else None,
+                log_to_driver=False,
+                include_dashboard=False,
+            )
+        except (ConnectionError, RuntimeError, ValueError) as e:
+            raise ConfigError(f"--ray {address!r}: cannot connect: {e}") from e
+    remote = ray.remote(num_cpus=1)(simulate_scene)
+    job_ref = ray.put(job)
+    todo = list(indices)[::-1]
+    pending: list[Any] = []
+    try:
+        while todo or pending:
+            while todo and len(pending) < 2 * workers:
+                pending.append(remote.remote(job_ref, todo.pop()))
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+
+
+# --- the job ---------------------------------------------------------------------------------
+Tally = tuple[np.ndarray, np.ndarray, int]
+"""What the summary needs of a scene: labels, sampler codes, redraws."""
+
+
+def _tally(sample: Sample) -> Tally:
+    return sample.labels, sample.grasp_info["sampler"], int(sample.meta.get("redraws", 0))
+
+
+def _rates(tallies: Sequence[Tally]) -> dict[str, Any]:
+    labels = np.concatenate([np.zeros(0, np.int8), *(t[0] for t in tallies)])
+    sampler = np.concatenate([np.zeros(0, np.int8), *(t[1] for t in tallies)])
+
+    def rate(mask: np.ndarray) -> float | None:
+        return float(np.mean(labels[mask] == SUCCESS)) if mask.any() else None
+
+    return {
+        "grasps": len(labels),
+        "success_rate_antipodal": rate(sampler == ANTIPODAL),
+        "success_rate_random": rate(sampler == RANDOM),
+        "invalid": float(np.mean(labels == INVALID)) if len(labels) else None,
+        "invalid_trials": int(np.sum(labels == INVALID)),
+        "redraws": sum(t[2] for t in tallies),
+    }
+
+
+def generate(
+    out: str | Path,
+    objects: str,
+    scenes: int,
+    grasps_per_scene: int,
+    seed: int = 0,
+    workers: int = 1,
+    ray_address: str | None = None,
+    antipodal_fraction: float = 0.5,
+    robot: str = "hand",
+    scene: SceneConfig | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Generate (or continue) a dataset of ``scenes`` scenes in ``out``; returns a summary.
+
+    The summary's rates are over all trials of the dataset's first ``scenes`` scenes (invalid
+    trials count as not successful); ``trials_per_s`` and ``wall_s`` are of this run only.
+    ``ray_address`` runs the scenes as Ray tasks (``"local"`` starts a local Ray instance with
+    ``workers`` CPUs; an already initialised Ray is used as it is).
+    """
+    if scenes < 1:
+        raise ConfigError(f"--scenes must be >= 1, got {scenes}")
+    if grasps_per_scene < 1:
+        raise ConfigError(f"--grasps-per-scene must be >= 1, got {grasps_per_scene}")
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if not 0.0 <= antipodal_fraction <= 1.0:
+        raise ConfigError(f"antipodal_fraction must be in [0, 1], got {antipodal_fraction}")
+    if robot not in ROBOTS:
+        raise ConfigError(f"--robot must be one of {ROBOTS}, got {robot!r}")
+    job = Job(
+        tuple(parse_objects(objects)),
+        grasps_per_scene,
+        seed,
+        antipodal_fraction,
+        robot,
+        scene or SceneConfig(),
+    )
+    if job.meta(objects)["holdout"]:
+        log.warning("objects include the hold-out (random_urdfs 900-999): never train on them")
+    if ray_address not in (None, "local", "auto") and not _ray_ready():
+        _check_reachable(ray_address)
+    start = time.perf_counter()
+    new: dict[str, Tally] = {}
+    with SceneWriter(out, job.meta(objects)) as writer:
+        todo = [i for i in range(scenes) if scene_id(i) not in writer]
+        source = (
+            _run_local(job, todo, workers)
+            if ray_address is None
+            else _run_ray(job, todo, ray_address, workers)
+        )
+        with tqdm(
+            total=scenes,
+            initial=scenes - len(todo),
+            unit="scene",
+            file=sys.stderr,
+            disable=not progress,
+            desc="sim generate",
+        ) as bar:
+            for sample in source:
+                writer.write(sample)
+                new[sample.scene_id] = _tally(sample)
+                bar.update(1)
+    wall = time.perf_counter() - start
+    wanted = {scene_id(i) for i in range(scenes)} - set(new)
+    store = SceneStore(out)
+    old = [_tally(store.load(k)) for k, sid in enumerate(store.ids) if sid in wanted]
+    trials = sum(len(t[0]) for t in new.values())
+    return {
+        "out": str(out),
+        "objects": objects,
+        "scenes": len(old) + len(new),
+        "scenes_new": len(new),
+        **_rates([*old, *new.values()]),
+        "trials_new": trials,
+        "trials_per_s": trials / wall if wall > 0 else None,
+        "images_per_s": len(new) / wall if wall > 0 else None,
+        "wall_s": wall,
+        "workers": workers,
+        "backend": "local" if ray_address is None else "ray",
+        "seed": seed,
+    }

@@ -1,0 +1,274 @@
+"""The floating Panda hand: a top-down grasp trial without an arm.
+
+The hand is a URDF built at run time from ``pybullet_data``'s Panda hand and finger meshes:
+world -> prismatic x, y, z -> revolute yaw -> the Panda hand (turned over so the fingers point
+down, and a quarter turn so the closing axis is the yaw frame's x axis) -> two prismatic fingers,
+both driven (PyBullet does not enforce ``mimic``). The x, y, z joints give the point between the
+fingertips directly, so a :class:`~ecnn.camera.GripperPose` maps to joint values one to one.
+
+A trial: place the open hand above the grasp, descend to the grasp depth, close under force
+control, lift 15 cm, hold. Success = the object rose more than 10 cm and touches both fingers.
+A physics blow-up, the object leaving the workspace, or the hand not reaching its lift height
+(timeout) gives ``INVALID``, never success. The tip is kept :data:`MIN_TIP_HEIGHT` above the
+table: the controller stops there instead of driving the fingers into it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+
+from ecnn.camera import GripperPose
+from ecnn.fileio import write_bytes
+from ecnn.sim.objects import data_path
+from ecnn.sim.outcome import Outcome, TrialResult
+from ecnn.sim.scene import TIME_STEP
+
+TIP_OFFSET = 0.0584 + 0.0538
+"""Hand origin to fingertip (finger joint origin + finger mesh length), metres."""
+MAX_HALF_OPENING = 0.04
+MIN_TIP_HEIGHT = 0.003
+PARK = (0.0, 0.0, 0.9)
+"""Where the hand waits while the camera renders: behind the overhead camera."""
+WORKSPACE = 0.35
+"""Half size (m) of the square around the origin an object must stay in."""
+
+_LINK = """  <link name="{name}">
+    <inertial><mass value="{mass}"/>
+      <inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>
+  </link>"""
+_JOINT = """  <joint name="{name}" type="{kind}">
+    <parent link="{parent}"/><child link="{child}"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/><axis xyz="{axis}"/>
+    <limit lower="{lo}" upper="{hi}" effort="1000" velocity="10"/>
+  </joint>"""
+_FINGER = """  <link name="{name}">
+    <contact><friction_anchor/><lateral_friction value="1.0"/>
+      <spinning_friction value="0.1"/><rolling_friction value="0.0"/></contact>
+    <inertial><origin xyz="0 {cy} 0.02"/><mass value="0.1"/>
+      <inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>
+    <visual><origin rpy="0 0 {yaw}"/><geometry><mesh filename="{vis}"/></geometry></visual>
+    <collision><origin rpy="0 0 {yaw}"/><geometry><mesh filename="{col}"/></geometry></collision>
+  </link>
+  <joint name="{name}_joint" type="prismatic">
+    <parent link="hand"/><child link="{name}"/>
+    <origin xyz="0 0 0.0584"/><axis xyz="0 {ay} 0"/>
+    <limit lower="0" upper="{opening}" effort="20" velocity="0.2"/>
+  </joint>"""
+
+
+def hand_urdf() -> str:
+    """The floating hand's URDF text (mesh paths point into ``pybullet_data``)."""
+    meshes = data_path() / "franka_panda" / "meshes"
+    parts = [
+        '<?xml version="1.0"?>',
+        '<robot name="floating_panda_hand">',
+        '  <link name="world"/>',
+    ]
+    chain = [("x", "prismatic", "1 0 0", -1, 1), ("y", "prismatic", "0 1 0", -1, 1)]
+    chain += [("z", "prismatic", "0 0 1", -0.1, 1.5), ("yaw", "revolute", "0 0 1", -7, 7)]
+    parent = "world"
+    for name, kind, axis, lo, hi in chain:
+        parts.append(_LINK.format(name=name, mass=0.05))
+        parts.append(
+            _JOINT.format(
+                name=f"{name}_joint", kind=kind, parent=parent, child=name, axis=axis, lo=lo, hi=hi
+            )
+        )
+        parent = name
+    parts.append(f"""  <link name="hand">
+    <inertial><origin xyz="0 0 0.04"/><mass value="0.81"/>
+      <inertia ixx="1e-2" ixy="0" ixz="0" iyy="1e-2" iyz="0" izz="1e-2"/></inertial>
+    <visual><geometry><mesh filename="{meshes}/visual/hand.obj"/></geometry></visual>
+    <collision><geometry><mesh filename="{meshes}/collision/hand.obj"/></geometry></collision>
+  </link>
+  <joint name="hand_joint" type="fixed">
+    <parent link="yaw"/><child link="hand"/>
+    <origin xyz="0 0 {TIP_OFFSET}" rpy="{math.pi} 0 {math.pi / 2}"/>
+  </joint>""")
+    for name, cy, yaw, ay in (("left_finger", 0.01, 0, 1), ("right_finger", -0.01, math.pi, -1)):
+        parts.append(
+            _FINGER.format(
+                name=name,
+                cy=cy,
+                yaw=yaw,
+                ay=ay,
+                opening=MAX_HALF_OPENING,
+                vis=meshes / "visual" / "finger.obj",
+                col=meshes / "collision" / "finger.obj",
+            )
+        )
+    parts.append("</robot>\n")
+    return "\n".join(parts)
+
+
+@cache
+def hand_urdf_path() -> Path:
+    """The hand URDF written (once per process, atomically) into the temp folder."""
+    text = hand_urdf().encode()
+    path = Path(tempfile.gettempdir()) / f"ecnn-panda-hand-{hashlib.sha1(text).hexdigest()[:12]}"
+    path = path.with_suffix(".urdf")
+    if not path.exists():
+        write_bytes(path, text)
+    return path
+
+
+@dataclass(frozen=True)
+class HandSettings:
+    """Trial settings (the ones DESIGN.md measured to hold grasps)."""
+
+    approach_m: float = 0.08
+    descend_speed: float = 0.3
+    finger_force: float = 20.0
+    finger_speed: float = 0.1
+    joint_force: float = 500.0
+    open_margin_m: float = 0.0
+    """Added to each side of the commanded opening (the sampler already leaves clearance)."""
+    lift_m: float = 0.15
+    lift_speed: float = 0.3
+    success_lift_m: float = 0.10
+    close_steps: int = 90
+    hold_steps: int = 60
+    max_speed: float = 4.0
+    """An object faster than this (m/s) is a physics blow-up."""
+
+
+class FloatingHand:
+    """The floating Panda hand in one PyBullet client; ``execute`` runs one grasp trial."""
+
+    def __init__(self, client: int, settings: HandSettings | None = None):
+        self.client = client
+        self.settings = settings or HandSettings()
+        self.body = p.loadURDF(
+            str(hand_urdf_path()),
+            useFixedBase=True,
+            flags=p.URDF_USE_INERTIA_FROM_FILE,
+            physicsClientId=client,
+        )
+        names = {
+            p.getJointInfo(self.body, j, physicsClientId=client)[1].decode(): j
+            for j in range(p.getNumJoints(self.body, physicsClientId=client))
+        }
+        self.axes = [names[f"{a}_joint"] for a in ("x", "y", "z", "yaw")]
+        self.fingers = [names["left_finger_joint"], names["right_finger_joint"]]
+        self.park()
+
+    def _set(self, values: list[float], half_opening: float) -> None:
+        for j, q in zip(
+            [*self.axes, *self.fingers], [*values, half_opening, half_opening], strict=True
+        ):
+            p.resetJointState(self.body, j, q, 0.0, physicsClientId=self.client)
+
+    def _drive(
+        self, values: list[float], speed: float, half_opening: float, finger_speed: float
+    ) -> None:
+        s, c = self.settings, self.client
+        for j, q in zip(self.axes, values, strict=True):
+            p.setJointMotorControl2(
+                self.body,
+                j,
+                p.POSITION_CONTROL,
+                q,
+                force=s.joint_force,
+                maxVelocity=speed,
+                physicsClientId=c,
+            )
+        for j in self.fingers:
+            p.setJointMotorControl2(
+                self.body,
+                j,
+                p.POSITION_CONTROL,
+                half_opening,
+                force=s.finger_force,
+                maxVelocity=finger_speed,
+                physicsClientId=c,
+            )
+
+    def park(self) -> None:
+        """Move the hand out of the camera view and hold it there."""
+        self._set(list(PARK) + [0.0], MAX_HALF_OPENING)
+        self._drive(list(PARK) + [0.0], 1.0, MAX_HALF_OPENING, 1.0)
+
+    def tip_height(self) -> float:
+        """Current height of the point between the fingertips (m)."""
+        return p.getJointState(self.body, self.axes[2], physicsClientId=self.client)[0]
+
+    def _run(
+        self, steps: int, obj: int, until: Callable[[], bool] | None = None
+    ) -> tuple[int, str]:
+        """Step up to ``steps`` times, stopping early once ``until()`` holds: (steps, problem)."""
+        c = self.client
+        for k in range(1, steps + 1):
+            p.stepSimulation(physicsClientId=c)
+            if k < 16 or (k % 8 and k != steps):
+                continue
+            pos, _ = p.getBasePositionAndOrientation(obj, physicsClientId=c)
+            vel, _ = p.getBaseVelocity(obj, physicsClientId=c)
+            if not np.all(np.isfinite(pos)) or np.linalg.norm(vel) > self.settings.max_speed:
+                return k, "physics blow-up"
+            if max(abs(pos[0]), abs(pos[1])) > WORKSPACE or pos[2] < -0.05:
+                return k, "object left the workspace"
+            if until is not None and until():
+                return k, ""
+        return steps, ""
+
+    def _touches(self, obj: int, link: int) -> bool:
+        return bool(p.getContactPoints(self.body, obj, link, -1, physicsClientId=self.client))
+
+    def execute(self, pose: GripperPose, object_body: int) -> TrialResult:
+        """Run one top-down grasp trial on ``object_body``; the hand is parked afterwards."""
+        s, c = self.settings, self.client
+        x, y, z = (float(a) for a in pose.position)
+        z = max(z, MIN_TIP_HEIGHT)
+        top = p.getAABB(object_body, physicsClientId=c)[1][2]
+        start = max(z + s.approach_m, top + 0.02)
+        half = float(np.clip(pose.opening / 2 + s.open_margin_m, 0.005, MAX_HALF_OPENING))
+        z0 = p.getBasePositionAndOrientation(object_body, physicsClientId=c)[0][2]
+        self._set([x, y, start, pose.yaw], half)
+        steps = 0
+
+        def phase(
+            target_z: float, speed: float, opening: float, n: int, until: Callable[[], bool] | None
+        ) -> str:
+            nonlocal steps
+            self._drive([x, y, target_z, pose.yaw], speed, opening, s.finger_speed)
+            k, problem = self._run(n, object_body, until)
+            steps += k
+            return problem
+
+        def reached(target: float) -> Callable[[], bool]:
+            return lambda: abs(self.tip_height() - target) < 0.002
+
+        def closed() -> bool:
+            states = p.getJointStates(self.body, self.fingers, physicsClientId=c)
+            return all(abs(v) < 0.002 for _, v, _, _ in states)
+
+        rate = 1.0 / TIME_STEP
+        descend = int((start - z) / s.descend_speed * rate) + 30
+        lift_to = z + s.lift_m
+        lift = int(s.lift_m / s.lift_speed * rate) + 30
+        problem = (
+            phase(z, s.descend_speed, half, descend, reached(z))
+            or phase(z, s.descend_speed, 0.0, s.close_steps, closed)
+            or phase(lift_to, s.lift_speed, 0.0, lift, reached(lift_to))
+        )
+        if not problem and abs(self.tip_height() - lift_to) > 0.02:
+            problem = "timeout: the hand did not reach its lift height"
+        problem = problem or phase(lift_to, s.lift_speed, 0.0, s.hold_steps, None)
+        rise = p.getBasePositionAndOrientation(object_body, physicsClientId=c)[0][2] - z0
+        if problem:
+            result = TrialResult(Outcome.INVALID, rise, steps, problem)
+        elif rise > s.success_lift_m and all(self._touches(object_body, f) for f in self.fingers):
+            result = TrialResult(Outcome.SUCCESS, rise, steps, "lifted")
+        else:
+            result = TrialResult(Outcome.FAILURE, rise, steps, "not lifted")
+        self.park()
+        return result

@@ -1,0 +1,301 @@
+"""A PyBullet scene: a table, one dropped object and the overhead RGB-D camera.
+
+Each :class:`SimScene` owns its own PyBullet DIRECT client (nothing is shared between clients).
+The view and projection matrices are built from an :class:`~ecnn.camera.Camera`, so a world point
+renders at the pixel :meth:`Camera.project` gives (pixel column ``i`` and row ``j`` are centred
+on ``u = i``, ``v = j``). Depth is the metric camera z; the mask comes from the segmentation
+buffer. The optional :class:`SensorModel` adds depth noise and dropout holes, then fills the holes
+from the nearest valid pixel, so depth stays finite and > 0 as a :class:`Sample` needs; lights,
+table and object colours are randomised for RGB. ``save``/``restore`` let one rendered scene serve
+many grasp trials.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+import pybullet as p
+from scipy import ndimage
+
+from ecnn.camera import Camera
+from ecnn.data.sample import Sample
+from ecnn.errors import EcnnError
+from ecnn.sim.objects import ObjectSpec, data_path
+
+TIME_STEP = 1.0 / 240.0
+SOLVER_ITERATIONS = 50
+NEAR, FAR = 0.05, 2.0
+TABLE_TEXTURES = ("", "tex256.png", "checker_blue.png", "checker_grid.jpg", "uvmap.png")
+"""Table textures from ``pybullet_data`` ("" = plain colour)."""
+
+
+class SettleError(EcnnError):
+    """An object did not come to rest on the table within the allowed redraws."""
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Depth sensor imperfections: Gaussian noise and dropout holes (filled afterwards)."""
+
+    noise_m: float = 0.0005
+    """Standard deviation of per-pixel depth noise (m)."""
+    edge_dropout: float = 0.3
+    """Probability that a pixel on a depth edge is lost."""
+    edge_jump_m: float = 0.005
+    """Depth step between neighbours (m) that makes a pixel an edge pixel."""
+    holes: int = 3
+    """Mean number of random elliptical holes per image."""
+    hole_radius_px: tuple[int, int] = (2, 6)
+    rgb_noise: float = 2.0
+    """Standard deviation of RGB pixel noise (0-255 scale)."""
+
+    def depth(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """A sensed copy of a clean metric depth image: noisy, with holes filled."""
+        h, w = depth.shape
+        out = depth + rng.normal(0.0, self.noise_m, depth.shape)
+        jump = np.maximum(
+            np.abs(ndimage.sobel(depth, axis=0)), np.abs(ndimage.sobel(depth, axis=1))
+        )
+        edge = jump > 4 * self.edge_jump_m  # a Sobel filter answers 4x a one-pixel step
+        lost = edge & (rng.random(depth.shape) < self.edge_dropout)
+        yy, xx = np.mgrid[:h, :w]
+        for _ in range(rng.poisson(self.holes)):
+            cy, cx = rng.uniform(0, h), rng.uniform(0, w)
+            ry, rx = rng.uniform(*self.hole_radius_px, size=2)
+            lost |= ((yy - cy) / ry) ** 2 + ((xx - cx) / rx) ** 2 <= 1.0
+        if lost.all():
+            return depth.astype(np.float32)
+        _, (iy, ix) = ndimage.distance_transform_edt(lost, return_indices=True)
+        return out[iy, ix].astype(np.float32)
+
+    def rgb(self, rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """A noisy copy of an RGB image."""
+        noisy = rgb.astype(np.float32) + rng.normal(0.0, self.rgb_noise, rgb.shape)
+        return np.clip(np.round(noisy), 0, 255).astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """How scenes are drawn: drop region, settling, randomisation and the sensor model."""
+
+    size: int = 300
+    drop_radius_m: float = 0.06
+    drop_height_m: tuple[float, float] = (0.05, 0.12)
+    settle_steps: int = 720
+    settle_speed: float = 0.01
+    """An object slower than this (m/s and rad/s) for 24 steps has settled."""
+    max_redraws: int = 10
+    keep_radius_m: float = 0.12
+    """A settled object farther than this from the centre is re-drawn (stays in view)."""
+    randomize: bool = True
+    sensor: SensorModel | None = field(default_factory=SensorModel)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly settings (recorded in the dataset meta)."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class DroppedObject:
+    """An object at rest on the table: its body id, spec, pose and how many drops it took."""
+
+    body: int
+    spec: ObjectSpec
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]
+    redraws: int
+
+
+def _portable(urdf: str) -> str:
+    """A URDF path relative to ``pybullet_data`` where it lies inside it."""
+    path = Path(urdf)
+    return str(path.relative_to(data_path())) if path.is_relative_to(data_path()) else urdf
+
+
+def view_matrix(camera: Camera) -> np.ndarray:
+    """PyBullet's (OpenGL, column-major flattened) view matrix of ``camera``."""
+    world_to_gl = np.diag([1.0, -1.0, -1.0, 1.0]) @ np.linalg.inv(camera.extrinsics)
+    return world_to_gl.T.reshape(-1)
+
+
+def projection_matrix(camera: Camera, near: float = NEAR, far: float = FAR) -> np.ndarray:
+    """PyBullet's (OpenGL, column-major flattened) projection matrix of ``camera``."""
+    i = camera.intrinsics
+    proj = np.zeros((4, 4))
+    proj[0, 0], proj[0, 2] = 2 * i.fx / i.width, 1 - 2 * i.cx / i.width
+    # TinyRenderer flips rows as ``height - 1 - y``: one row of offset keeps v = row exactly.
+    proj[1, 1], proj[1, 2] = 2 * i.fy / i.height, 2 * (i.cy + 1) / i.height - 1
+    proj[2, 2], proj[2, 3] = -(far + near) / (far - near), -2 * far * near / (far - near)
+    proj[3, 2] = -1.0
+    return proj.T.reshape(-1)
+
+
+class SimScene:
+    """One PyBullet DIRECT client with a table; drops objects, renders, saves/restores state."""
+
+    def __init__(self, config: SceneConfig | None = None, camera: Camera | None = None):
+        self.config = config or SceneConfig()
+        self.camera = camera or Camera.overhead(size=self.config.size)
+        self.client = p.connect(p.DIRECT)
+        c = self.client
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=TIME_STEP, numSolverIterations=SOLVER_ITERATIONS, physicsClientId=c
+        )
+        self.table = p.loadURDF(str(data_path() / "plane.urdf"), physicsClientId=c)
+        p.changeDynamics(self.table, -1, lateralFriction=1.0, physicsClientId=c)
+        self._view = view_matrix(self.camera)
+        self._proj = projection_matrix(self.camera)
+        self._textures: dict[str, int] = {}
+
+    # --- lifetime ------------------------------------------------------------------------
+    def close(self) -> None:
+        """Disconnect the client."""
+        if self.client >= 0:
+            p.disconnect(physicsClientId=self.client)
+            self.client = -1
+
+    def __enter__(self) -> SimScene:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # --- objects -------------------------------------------------------------------------
+    def _settle(self, body: int) -> bool:
+        """Step until ``body`` rests inside the keep radius (damped, so drops do not spin on)."""
+        c, cfg, still = self.client, self.config, 0
+        p.changeDynamics(body, -1, linearDamping=0.5, angularDamping=3.0, physicsClientId=c)
+        for _ in range(cfg.settle_steps):
+            p.stepSimulation(physicsClientId=c)
+            lin, ang = p.getBaseVelocity(body, physicsClientId=c)
+            moving = max(np.linalg.norm(lin), np.linalg.norm(ang)) > cfg.settle_speed
+            still = 0 if moving else still + 1
+            if still >= 24:
+                break
+        p.changeDynamics(body, -1, linearDamping=0.04, angularDamping=0.04, physicsClientId=c)
+        p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=c)
+        pos = p.getBasePositionAndOrientation(body, physicsClientId=c)[0]
+        return bool(
+            still >= 24 and np.hypot(pos[0], pos[1]) <= cfg.keep_radius_m and pos[2] > -0.01
+        )
+
+    def drop(self, spec: ObjectSpec, rng: np.random.Generator) -> DroppedObject:
+        """Drop ``spec`` at a random pose and let it settle; re-draw a pose that does not.
+
+        Raises :class:`SettleError` after ``max_redraws`` failed drops.
+        """
+        c, cfg = self.client, self.config
+        for attempt in range(cfg.max_redraws + 1):
+            r = cfg.drop_radius_m * np.sqrt(rng.random())
+            phi = rng.uniform(0, 2 * np.pi)
+            pos = [r * np.cos(phi), r * np.sin(phi), rng.uniform(*cfg.drop_height_m)]
+            quat = rng.normal(size=4)
+            quat = (quat / np.linalg.norm(quat)).tolist()
+            body = p.loadURDF(spec.urdf, pos, quat, globalScaling=spec.scale, physicsClientId=c)
+            p.changeDynamics(body, -1, lateralFriction=1.0, physicsClientId=c)
+            if self._settle(body):
+                pos, quat = p.getBasePositionAndOrientation(body, physicsClientId=c)
+                return DroppedObject(body, spec, tuple(pos), tuple(quat), attempt)
+            p.removeBody(body, physicsClientId=c)
+        raise SettleError(f"{spec.object_id} did not settle in {cfg.max_redraws + 1} drops")
+
+    # --- appearance ----------------------------------------------------------------------
+    def _texture(self, name: str) -> int:
+        if name not in self._textures:
+            self._textures[name] = p.loadTexture(
+                str(data_path() / name), physicsClientId=self.client
+            )
+        return self._textures[name]
+
+    def randomize(self, obj: DroppedObject, rng: np.random.Generator) -> dict[str, Any]:
+        """Random table colour/texture and object colour; returns the render settings."""
+        c = self.client
+        table_rgba = [*rng.uniform(0.2, 1.0, 3).round(3).tolist(), 1.0]
+        texture = str(rng.choice(TABLE_TEXTURES))
+        p.changeVisualShape(
+            self.table,
+            -1,
+            rgbaColor=table_rgba,
+            textureUniqueId=self._texture(texture) if texture else -1,
+            physicsClientId=c,
+        )
+        settings: dict[str, Any] = {"table_rgba": table_rgba, "table_texture": texture}
+        if obj.spec.object_id.startswith("random:"):
+            rgba = [*rng.uniform(0.05, 1.0, 3).round(3).tolist(), 1.0]
+            p.changeVisualShape(obj.body, -1, rgbaColor=rgba, physicsClientId=c)
+            settings["object_rgba"] = rgba
+        direction = rng.normal(size=3)
+        direction[2] = abs(direction[2]) + 1.0
+        settings["light"] = {
+            "lightDirection": (direction / np.linalg.norm(direction)).round(4).tolist(),
+            "lightColor": rng.uniform(0.8, 1.0, 3).round(3).tolist(),
+            "lightAmbientCoeff": round(float(rng.uniform(0.3, 0.7)), 3),
+            "lightDiffuseCoeff": round(float(rng.uniform(0.3, 0.7)), 3),
+            "lightSpecularCoeff": round(float(rng.uniform(0.0, 0.3)), 3),
+        }
+        return settings
+
+    # --- camera --------------------------------------------------------------------------
+    def render(self, light: dict[str, Any] | None = None) -> tuple[np.ndarray, ...]:
+        """Clean ``(rgb uint8, depth float32 metres, segmentation int32)`` of the current scene."""
+        w, h = self.camera.width, self.camera.height
+        _, _, rgba, zbuf, seg = p.getCameraImage(
+            w,
+            h,
+            self._view,
+            self._proj,
+            renderer=p.ER_TINY_RENDERER,
+            physicsClientId=self.client,
+            **(light or {}),
+        )
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[..., :3].copy()
+        z = np.asarray(zbuf, dtype=np.float64).reshape(h, w)
+        depth = (FAR * NEAR / (FAR - (FAR - NEAR) * z)).astype(np.float32)
+        return rgb, depth, np.asarray(seg, dtype=np.int32).reshape(h, w)
+
+    def observe(self, obj: DroppedObject, rng: np.random.Generator) -> Sample:
+        """Render a (randomised, sensed) view of ``obj``: a Sample without grasps yet."""
+        cfg = self.config
+        settings = self.randomize(obj, rng) if cfg.randomize else {}
+        rgb, depth, seg = self.render(settings.get("light"))
+        if cfg.sensor is not None:
+            depth = cfg.sensor.depth(depth, rng)
+            rgb = cfg.sensor.rgb(rgb, rng)
+        meta = {
+            "object": {
+                "id": obj.spec.object_id,
+                "urdf": _portable(obj.spec.urdf),
+                "scale": obj.spec.scale,
+                "position": list(obj.position),
+                "orientation": list(obj.orientation),
+            },
+            "redraws": obj.redraws,
+            "render": settings,
+        }
+        return Sample(
+            rgb=rgb,
+            depth=depth,
+            mask=seg == obj.body,
+            camera=self.camera,
+            object_id=obj.spec.object_id,
+            meta=meta,
+        )
+
+    # --- state ---------------------------------------------------------------------------
+    def save(self) -> int:
+        """Snapshot the simulation (bodies, joints, contacts) in memory; returns its id."""
+        return p.saveState(physicsClientId=self.client)
+
+    def restore(self, state: int) -> None:
+        """Go back to a snapshot made by :meth:`save`."""
+        p.restoreState(stateId=state, physicsClientId=self.client)

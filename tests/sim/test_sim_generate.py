@@ -1,0 +1,170 @@
+"""Dataset generation: content, determinism across backends, resume, bad input, CLI."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+import ecnn.sim.generate as gen
+from ecnn.cli import main
+from ecnn.data.sample import FAILURE, SUCCESS
+from ecnn.data.store import SceneStore
+from ecnn.errors import ConfigError, DataError, FormatError
+
+OBJECTS = "random:10-19"
+SCENES, GRASPS = 3, 4
+
+
+def _load_all(path) -> dict[str, object]:
+    store = SceneStore(path)
+    return {sid: store.load(k) for k, sid in enumerate(store.ids)}
+
+
+def _assert_same(a, b) -> None:
+    assert sorted(a) == sorted(b)
+    for sid in a:
+        x, y = a[sid], b[sid]
+        np.testing.assert_array_equal(x.rgb, y.rgb)
+        np.testing.assert_array_equal(x.depth, y.depth)
+        np.testing.assert_array_equal(x.grasps.data, y.grasps.data)
+        np.testing.assert_array_equal(x.labels, y.labels)
+        for key in x.grasp_info:
+            np.testing.assert_array_equal(x.grasp_info[key], y.grasp_info[key])
+
+
+@pytest.fixture(scope="module")
+def baseline(tmp_path_factory):
+    """A small dataset made in-process (1 worker), and its summary."""
+    out = tmp_path_factory.mktemp("sim") / "base"
+    summary = gen.generate(out, OBJECTS, SCENES, GRASPS, seed=5, workers=1, progress=False)
+    return out, summary, _load_all(out)
+
+
+def test_scenes_hold_everything_the_experts_need(baseline):
+    _, summary, scenes = baseline
+    assert summary["scenes"] == summary["scenes_new"] == SCENES
+    assert summary["grasps"] == SCENES * GRASPS
+    for key in ("success_rate_antipodal", "success_rate_random", "invalid", "trials_per_s"):
+        assert key in summary
+    for s in scenes.values():
+        assert s.camera is not None and s.mask.any() and s.object_id.startswith("random:01")
+        assert set(s.grasp_info) >= {"analytic", "sampler", "lift"}
+        assert ((s.grasp_info["analytic"] >= 0) & (s.grasp_info["analytic"] <= 1)).all()
+        assert set(np.unique(s.grasp_info["sampler"])) <= {gen.ANTIPODAL, gen.RANDOM}
+        assert len(s.positives) == np.sum(s.labels == SUCCESS)
+        assert len(s.negatives) == np.sum(s.labels == FAILURE)
+        # a success lifted the object more than 10 cm, a failure did not
+        assert (s.grasp_info["lift"][s.labels == SUCCESS] > 0.1).all()
+        assert {"position", "orientation", "scale", "id"} <= set(s.meta["object"])
+    outcomes = np.concatenate([s.labels for s in scenes.values()])
+    assert SUCCESS in outcomes and FAILURE in outcomes  # so the equality checks below mean much
+
+
+def test_same_seed_same_labels_with_two_workers(baseline, tmp_path):
+    _, _, scenes = baseline
+    gen.generate(tmp_path / "w2", OBJECTS, SCENES, GRASPS, seed=5, workers=2, progress=False)
+    _assert_same(scenes, _load_all(tmp_path / "w2"))
+
+
+def test_ray_tasks_give_the_multiprocessing_result(baseline, tmp_path):
+    ray = pytest.importorskip("ray")
+    _, _, scenes = baseline
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        summary = gen.generate(
+            tmp_path / "ray",
+            OBJECTS,
+            2,
+            GRASPS,
+            seed=5,
+            workers=2,
+            ray_address="auto",
+            progress=False,
+        )
+    finally:
+        ray.shutdown()
+    assert summary["backend"] == "ray" and summary["scenes"] == 2
+    _assert_same({k: scenes[k] for k in sorted(scenes)[:2]}, _load_all(tmp_path / "ray"))
+
+
+def test_interrupted_run_keeps_what_it_wrote_and_a_rerun_continues(baseline, tmp_path, monkeypatch):
+    _, _, scenes = baseline
+    real = gen.simulate_scene
+
+    def interrupted(job, index):
+        if index == 1:
+            raise KeyboardInterrupt
+        return real(job, index)
+
+    monkeypatch.setattr(gen, "simulate_scene", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        gen.generate(tmp_path / "r", OBJECTS, SCENES, GRASPS, seed=5, progress=False)
+    assert SceneStore(tmp_path / "r").ids == [gen.scene_id(0)]
+    monkeypatch.setattr(gen, "simulate_scene", real)
+    summary = gen.generate(tmp_path / "r", OBJECTS, SCENES, GRASPS, seed=5, progress=False)
+    assert summary["scenes_new"] == SCENES - 1 and summary["scenes"] == SCENES
+    _assert_same(scenes, _load_all(tmp_path / "r"))
+
+
+def test_bad_input_is_a_clear_error(baseline, tmp_path):
+    out, _, _ = baseline
+    with pytest.raises(ConfigError, match="random:1000"):
+        gen.generate(tmp_path / "x", "random:1000", 1, 1)
+    with pytest.raises(ConfigError, match="kiwi"):
+        gen.generate(tmp_path / "x", "duck,kiwi", 1, 1)
+    with pytest.raises(ConfigError, match="--scenes"):
+        gen.generate(tmp_path / "x", "duck", 0, 1)
+    with pytest.raises(ConfigError, match="127.0.0.1:1"):
+        gen.generate(tmp_path / "x", "duck", 1, 1, ray_address="127.0.0.1:1", progress=False)
+    assert not (tmp_path / "x").exists()
+    with pytest.raises(FormatError, match="other settings"):
+        gen.generate(out, OBJECTS, SCENES, GRASPS, seed=6, progress=False)
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(DataError):
+        gen.generate(blocker / "out", "duck", 1, 1, progress=False)
+    if os.geteuid() != 0:  # root can write anywhere
+        locked = tmp_path / "locked"
+        locked.mkdir(mode=0o500)
+        with pytest.raises(DataError):
+            gen.generate(locked / "out", "duck", 1, 1, progress=False)
+
+
+def test_cli_generate_prints_one_json_document_and_dataset_info_reads_it(
+    baseline, tmp_path, capsys
+):
+    out, summary, _ = baseline
+    args = ["sim", "generate", "--out", str(out), "--objects", OBJECTS, "--scenes", str(SCENES)]
+    assert main([*args, "--grasps-per-scene", str(GRASPS), "--seed", "5", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["scenes_new"] == 0 and doc["grasps"] == summary["grasps"]
+    assert doc["success_rate_antipodal"] == summary["success_rate_antipodal"]
+    assert main(["dataset", "info", str(out), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["samples"] == SCENES and not info["errors"]
+    positives = sum(len(s.positives) for s in _load_all(out).values())
+    assert info["positives"] == positives
+    export = ["dataset", "export", str(out), "--to", "cornell", "--out", str(tmp_path / "c")]
+    assert main([*export, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["written"] == SCENES
+    assert (
+        main(
+            [
+                "sim",
+                "generate",
+                "--out",
+                str(tmp_path / "y"),
+                "--objects",
+                "nope",
+                "--scenes",
+                "1",
+                "--grasps-per-scene",
+                "1",
+            ]
+        )
+        == 2
+    )
+    assert "nope" in capsys.readouterr().err
