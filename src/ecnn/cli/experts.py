@@ -6,11 +6,12 @@ import argparse
 from typing import Any
 
 from ecnn.cli.common import add_command
-from ecnn.experts import registry
 
 
 def describe(name: str) -> dict[str, Any]:
     """Name, inputs, parameter count, fingerprint (random init) and bundled weights of one."""
+    from ecnn.experts import registry
+
     spec = registry.spec(name)
     expert = registry.create(name)
     bundled = [
@@ -34,6 +35,8 @@ def describe(name: str) -> dict[str, Any]:
 
 
 def _list(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    from ecnn.experts import registry
+
     rows = [describe(name) for name in registry.available()]
     lines = [f"{'name':<12} {'inputs':<6} {'parameters':>10}  {'weights':<16} fingerprint"]
     for r in rows:

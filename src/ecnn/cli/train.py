@@ -10,9 +10,6 @@ from typing import Any
 
 from ecnn.cli.cache import DEFAULT_EXPERTS
 from ecnn.cli.common import add_command
-from ecnn.sim.analytic import ROBUST_THRESHOLD
-from ecnn.train.examples import LABELS
-from ecnn.train.experts import SPECS, TrainConfig, train_expert
 
 OPTIONAL = (
     "epochs", "seed", "batch_size", "lr", "patience", "val_fraction", "size", "label",
@@ -35,6 +32,8 @@ def _command(args: argparse.Namespace) -> str:
 
 
 def _expert(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    from ecnn.train.experts import TrainConfig, train_expert
+
     config = TrainConfig(
         expert=args.name,
         data=args.data,
@@ -114,7 +113,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         _expert,
         "train one expert; under torchrun it runs distributed (DistributedDataParallel)",
     )
-    p.add_argument("name", choices=sorted(SPECS), help="which expert")
+    p.add_argument("name", help="which expert: ggcnn, ggcnn-rgb, gqcnn or grconvnet")
     p.add_argument("--data", required=True, help="dataset folder (ecnn scenes, Cornell, Jacquard)")
     p.add_argument("--out", required=True, help="output .safetensors (card .json beside it)")
     p.add_argument("--epochs", type=int, help="most epochs (default 30)")
@@ -124,9 +123,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--patience", type=int, help="stop after this many epochs without gain (5)")
     p.add_argument("--val-fraction", type=float, help="share of objects for validation (0.1)")
     p.add_argument("--size", type=int, help="network input size (default: the expert's)")
-    p.add_argument("--label", choices=LABELS, help="GQ-CNN label domain (default analytic)")
+    p.add_argument("--label", help="GQ-CNN label domain: analytic (default) or physics")
     p.add_argument(
-        "--threshold", type=float, help=f"analytic quality threshold (default {ROBUST_THRESHOLD})"
+        "--threshold", type=float, help="analytic quality threshold (default 0.2, ROBUST_THRESHOLD)"
     )
     p.add_argument("--objects", help="only these objects, e.g. expert-train-analytic, random:0-99")
     p.add_argument("--max-scenes", type=int, help="use at most this many training scenes")

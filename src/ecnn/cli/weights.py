@@ -8,8 +8,6 @@ from typing import Any
 
 from ecnn.cli.common import add_command
 from ecnn.errors import ConfigError
-from ecnn.experts.published import read_grconvnet
-from ecnn.experts.registry import create, load_state, save_weights
 
 ORIGIN = {
     "grconvnet": {
@@ -25,6 +23,9 @@ ORIGIN = {
 
 
 def _import(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    from ecnn.experts.published import read_grconvnet
+    from ecnn.experts.registry import create, load_state, save_weights
+
     if args.network != "grconvnet":
         raise ConfigError(f"network: only 'grconvnet' can be imported, not {args.network!r}")
     out = Path(args.out)

@@ -33,6 +33,7 @@ from tqdm import tqdm
 
 from ecnn.data.sample import FAILURE, INVALID, SUCCESS, Sample
 from ecnn.data.store import SceneStore, SceneWriter
+from ecnn.distributed import ray_map
 from ecnn.errors import ConfigError
 from ecnn.sim.analytic import analytic_quality
 from ecnn.sim.arm import PandaArm
@@ -166,40 +167,6 @@ def _check_reachable(address: str) -> None:
         raise ConfigError(f"--ray {address!r}: cannot reach the Ray cluster: {e}") from e
 
 
-def _run_ray(job: Job, indices: Sequence[int], address: str, workers: int) -> Iterator[Sample]:
-    try:
-        import ray
-    except ImportError as e:
-        raise ConfigError("--ray needs the 'ray' extra: pip install 'ecnn[ray]'") from e
-    started = not ray.is_initialized()
-    if started:
-        local = address == "local"
-        try:
-            ray.init(
-                address=None if local else address,
-                num_cpus=workers if local else None,
-                log_to_driver=False,
-                include_dashboard=False,
-            )
-        except (ConnectionError, RuntimeError, ValueError) as e:
-            raise ConfigError(f"--ray {address!r}: cannot connect: {e}") from e
-    remote = ray.remote(num_cpus=1)(simulate_scene)
-    job_ref = ray.put(job)
-    todo = list(indices)[::-1]
-    pending: list[Any] = []
-    try:
-        while todo or pending:
-            while todo and len(pending) < 2 * workers:
-                pending.append(remote.remote(job_ref, todo.pop()))
-            done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
-    finally:
-        for ref in pending:
-            ray.cancel(ref, force=True)
-        if started:
-            ray.shutdown()
-
-
 # --- the job ---------------------------------------------------------------------------------
 Tally = tuple[np.ndarray, np.ndarray, int]
 """What the summary needs of a scene: labels, sampler codes, redraws."""
@@ -275,7 +242,7 @@ def generate(
         source = (
             _run_local(job, todo, workers)
             if ray_address is None
-            else _run_ray(job, todo, ray_address, workers)
+            else ray_map(simulate_scene, job, todo, ray_address, workers)
         )
         with tqdm(
             total=scenes,
