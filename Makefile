@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv test lint clean
+.PHONY: venv test lint weights clean
 
 venv: $(STAMP)
 
@@ -23,6 +23,11 @@ lint: venv
 
 test: lint
 	$(BIN)/python -m pytest -q
+
+# The bundled expert weights: simulator data of expert-train objects, then training (hours on
+# a laptop CPU; resumable: run it again after an interruption).
+weights: venv
+	scripts/bundled-weights.sh
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info

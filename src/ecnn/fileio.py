@@ -54,6 +54,15 @@ def write_json(path: str | Path, obj: Any) -> None:
     write_bytes(path, (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode())
 
 
+def read_text(path: str | Path, error: type[DataError] = DataError) -> str:
+    """A text file's content; a missing or undecodable file raises ``error`` naming it."""
+    p = Path(path)
+    try:
+        return p.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise error(f"cannot read file: {getattr(e, 'strerror', None) or e}", p) from e
+
+
 def read_json(path: str | Path) -> Any:
     """Read a JSON file; a missing or malformed file raises :class:`DataError` naming it."""
     p = Path(path)

@@ -33,6 +33,7 @@ from ecnn.data.base import GraspDataset
 from ecnn.data.images import fill_holes, read_depth, read_rgb, write_depth_tiff
 from ecnn.data.sample import Sample
 from ecnn.errors import DataError, FormatError, ImageError, LabelError
+from ecnn.fileio import read_text
 
 log = logging.getLogger(__name__)
 
@@ -81,12 +82,7 @@ def parse_rectangles(text: str, source: str | Path | None = None) -> Rectangles:
 
 def read_rectangles(path: str | Path) -> Rectangles:
     """Read one ``cpos``/``cneg`` file (see :func:`parse_rectangles`)."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise LabelError(f"cannot read label file: {e}", p) from e
-    return parse_rectangles(text, p)
+    return parse_rectangles(read_text(path, LabelError), Path(path))
 
 
 def _is_point(line: str) -> bool:

@@ -25,6 +25,7 @@ from ecnn.data.images import fill_holes, read_depth, read_mask, read_rgb
 from ecnn.data.sample import Sample
 from ecnn.data.transforms import resize
 from ecnn.errors import ConfigError, DataError, FormatError, ImageError, LabelError
+from ecnn.fileio import read_text
 from ecnn.grasp import GraspBatch
 
 DEPTHS = ("perfect", "stereo")
@@ -61,12 +62,7 @@ def parse_grasps(text: str, source: str | Path | None = None) -> GraspBatch:
 
 def read_grasps(path: str | Path) -> GraspBatch:
     """Read one ``grasps.txt`` file (see :func:`parse_grasps`)."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise LabelError(f"cannot read label file: {e}", p) from e
-    return parse_grasps(text, p)
+    return parse_grasps(read_text(path, LabelError), Path(path))
 
 
 class JacquardDataset(GraspDataset):

@@ -40,11 +40,13 @@ from ecnn.sim.arm import PandaArm
 from ecnn.sim.hand import FloatingHand
 from ecnn.sim.objects import ObjectSpec, parse_objects
 from ecnn.sim.sampler import ANTIPODAL, RANDOM, sample_grasps
-from ecnn.sim.scene import SceneConfig, SimScene
+from ecnn.sim.scene import SceneConfig, SettleError, SimScene
 
 log = logging.getLogger(__name__)
 
 ROBOTS = ("hand", "arm")
+MAX_OBJECT_DRAWS = 5
+"""Objects drawn for one scene before giving up when none settles (each gets its re-drops)."""
 
 
 @dataclass(frozen=True)
@@ -89,10 +91,18 @@ def _robot(name: str, client: int) -> FloatingHand | PandaArm:
 def simulate_scene(job: Job, index: int) -> Sample:
     """Render scene ``index`` of ``job`` and label its candidate grasps by physics."""
     rng = scene_rng(job.seed, index)
-    spec = job.objects[int(rng.integers(len(job.objects)))]
+    unsettled: list[str] = []
     with SimScene(job.scene) as sim:
         robot = _robot(job.robot, sim.client)
-        obj = sim.drop(spec, rng)
+        while True:  # an object that never settles is replaced by another draw from the spec
+            spec = job.objects[int(rng.integers(len(job.objects)))]
+            try:
+                obj = sim.drop(spec, rng)
+                break
+            except SettleError:
+                unsettled.append(spec.object_id)
+                if len(unsettled) >= MAX_OBJECT_DRAWS:
+                    raise
         robot.park()
         sample = sim.observe(obj, rng)
         grasps, sampler = sample_grasps(
@@ -114,6 +124,7 @@ def simulate_scene(job: Job, index: int) -> Sample:
     labels = np.array([int(r.outcome) for r in results], dtype=np.int8)
     sample.meta.update(
         seed=[job.seed, index],
+        unsettled_objects=unsettled,
         steps=int(sum(r.steps for r in results)),
         reasons=[r.reason for r in results],
     )
@@ -168,12 +179,18 @@ def _check_reachable(address: str) -> None:
 
 
 # --- the job ---------------------------------------------------------------------------------
-Tally = tuple[np.ndarray, np.ndarray, int]
-"""What the summary needs of a scene: labels, sampler codes, redraws."""
+Tally = tuple[np.ndarray, np.ndarray, int, int]
+"""What the summary needs of a scene: labels, sampler codes, re-drops, objects replaced."""
 
 
 def _tally(sample: Sample) -> Tally:
-    return sample.labels, sample.grasp_info["sampler"], int(sample.meta.get("redraws", 0))
+    meta = sample.meta
+    return (
+        sample.labels,
+        sample.grasp_info["sampler"],
+        int(meta.get("redraws", 0)),
+        len(meta.get("unsettled_objects", [])),
+    )
 
 
 def _rates(tallies: Sequence[Tally]) -> dict[str, Any]:
@@ -190,6 +207,7 @@ def _rates(tallies: Sequence[Tally]) -> dict[str, Any]:
         "invalid": float(np.mean(labels == INVALID)) if len(labels) else None,
         "invalid_trials": int(np.sum(labels == INVALID)),
         "redraws": sum(t[2] for t in tallies),
+        "objects_replaced": sum(t[3] for t in tallies),
     }
 
 
