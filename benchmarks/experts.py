@@ -14,57 +14,20 @@ import copy
 import json
 import os
 import platform
-import statistics
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ecnn.data.sample import Sample
+from ecnn.bench import candidates, scene, timing_ms
 from ecnn.experts import available, create
-from ecnn.grasp import GraspBatch
 
 PUBLISHED = (
     Path(__file__).resolve().parents[2]
     / "shared/data/weights/grconvnet3-cornell-rgbd-ch16/epoch_20_iou_0.97"
 )
-
-
-def scene(size: int = 300, seed: int = 0) -> Sample:
-    """A simulator-sized synthetic view: a box on a table 0.6 m below the camera."""
-    rng = np.random.default_rng(seed)
-    depth = np.full((size, size), 0.6, np.float32)
-    depth[110:190, 130:170] = 0.55
-    return Sample(rng.integers(0, 255, (size, size, 3), dtype=np.uint8), depth, "bench")
-
-
-def candidates(n: int, size: int = 300, seed: int = 0) -> GraspBatch:
-    """``n`` random candidates inside the image."""
-    rng = np.random.default_rng(seed)
-    return GraspBatch.create(
-        rng.uniform(20, size - 20, n),
-        rng.uniform(20, size - 20, n),
-        0.56,
-        rng.uniform(10, 60, n),
-        rng.uniform(-1.5, 1.5, n),
-    )
-
-
-def timing_ms(fn: Callable[[], object], repeats: int, warmup: int = 2) -> dict[str, float]:
-    """Median and minimum wall time of ``fn`` in milliseconds (the minimum is the least
-    disturbed by other processes on a shared machine)."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return {"median": round(1000 * statistics.median(times), 2), "min": round(1000 * min(times), 2)}
 
 
 def network_ms(

@@ -112,8 +112,7 @@ def collect(
             n_inputs += len(x)
     if not qs:
         raise ConfigError(
-            f"--data {cache.manifest['dataset']['root']}: "
-            "no labelled grasps in the selected scenes"
+            f"--data {cache.manifest['dataset']['root']}: no labelled grasps in the selected scenes"
         )
     q = np.concatenate(qs).astype(np.float64)
     q = calibration(q) if calibration is not None else q
