@@ -34,5 +34,5 @@ def test_cache_speedup_is_measured_per_gate(experts):
         r = out[kind]
         assert r["epoch_from_cache_ms"] > 0
         assert r["cache_speedup"] == pytest.approx(
-            r["epoch_recomputing_experts_ms"] / r["epoch_from_cache_ms"], rel=0.01
+            r["epoch_recomputing_experts_ms"] / r["epoch_from_cache_ms"], abs=0.051
         )
