@@ -96,3 +96,12 @@ def test_save_load_round_trip_and_refusals(tmp_path, experts, scene):
         Ensemble.load(tmp_path / "ens.safetensors", experts=[other, experts[1]])
     with pytest.raises(ConfigError, match="for 2 experts"):
         Ensemble(experts[:1], gate)
+
+
+def test_chunked_classifier_equals_one_pass(experts):
+    big = make_scene(size=96, n_grasps=160)
+    par = Ensemble(experts, create_gate("average", 2), workers=2)
+    assert any(part is not None and part.stop - part.start < 160 for _, part in par._jobs(160))
+    a = par.score(big, big.grasps)
+    b = Ensemble(experts, create_gate("average", 2), workers=1).score(big, big.grasps)
+    assert np.allclose(a.experts, b.experts) and np.allclose(a.quality, b.quality)

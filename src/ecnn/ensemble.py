@@ -32,6 +32,11 @@ from ecnn.gating.calibration import PlattCalibration, Stacking
 from ecnn.gating.inputs import gate_input
 from ecnn.grasp import GraspBatch
 
+CHUNK_MIN = 64
+"""A classifier's candidates are split across workers only in chunks of at least this many."""
+LONG_FIRST = 100
+"""From this many candidates on, classifier chunks are scheduled before the image experts."""
+
 
 @dataclass
 class EnsembleScore:
@@ -95,33 +100,58 @@ class Ensemble:
             self._pool = ThreadPoolExecutor(self.workers, thread_name_prefix="ecnn-expert")
         return list(self._pool.map(fn, items))
 
+    def _jobs(self, n: int) -> list[tuple[int, slice | None]]:
+        """Work units of the first pass: (expert index, candidate slice or None for maps).
+
+        A classifier's candidates (GQ-CNN's cost grows with their number) are split into one
+        chunk per worker, so a dominant expert is spread over the cores instead of leaving
+        them idle; with many candidates its chunks go first (longest work first).
+        """
+        maps = [(i, None) for i, e in enumerate(self.experts) if isinstance(e, GenerativeExpert)]
+        parts = max(1, min(self.workers, n // CHUNK_MIN))
+        bounds = np.linspace(0, n, parts + 1).astype(int)
+        chunks = [
+            (i, slice(int(lo), int(hi)))
+            for i, e in enumerate(self.experts)
+            if not isinstance(e, GenerativeExpert)
+            for lo, hi in itertools.pairwise(bounds)
+        ]
+        return chunks + maps if n >= LONG_FIRST else maps + chunks
+
     def _run(
         self, observation: Sample, candidates: GraspBatch, k: int
     ) -> tuple[GraspBatch, np.ndarray]:
         """Every expert's quality on ``candidates`` plus ``k`` proposals per generative expert.
 
-        First pass, all experts at once: generative experts compute their maps, propose and read
-        out the candidates; the others score the candidates. Second pass: the proposals.
+        First pass, all at once: generative experts compute their maps, propose and read out
+        the candidates; the others score chunks of the candidates. Second pass: the proposals.
         """
 
-        def first(e: Expert) -> tuple[object, GraspBatch, np.ndarray]:
-            if isinstance(e, GenerativeExpert):
+        def first(job: tuple[int, slice | None]) -> tuple[object, GraspBatch, np.ndarray]:
+            e = self.experts[job[0]]
+            if job[1] is None:
                 m = e.maps(observation)
                 props = e.propose(observation, k, m) if k > 0 else GraspBatch.empty()
                 return m, props, e.read_out(m, candidates)
-            return None, GraspBatch.empty(), e.score(observation, candidates)
+            return None, GraspBatch.empty(), e.score(observation, candidates[job[1]])
 
         def second(job: tuple[Expert, object]) -> np.ndarray:
             e, m = job
             return e.read_out(m, proposals) if m is not None else e.score(observation, proposals)
 
+        jobs = self._jobs(len(candidates))
         with torch_threads(max(1, self.cores // self.workers)):
-            results = self._map(first, self.experts)
+            results = self._map(first, jobs)
+            maps: list[object] = [None] * len(self.experts)
+            parts: list[list[np.ndarray]] = [[] for _ in self.experts]
+            for (i, part), (m, _, q_part) in zip(jobs, results, strict=True):
+                maps[i] = m if part is None else maps[i]
+                parts[i].append(q_part)
             proposals = GraspBatch.concat([r[1] for r in results])
-            q = np.stack([r[2] for r in results], axis=1)
+            q = np.stack([np.concatenate(p) for p in parts], axis=1)
             if len(proposals):
-                jobs = [(e, r[0]) for e, r in zip(self.experts, results, strict=True)]
-                q = np.concatenate([q, np.stack(self._map(second, jobs), axis=1)])
+                pending = list(zip(self.experts, maps, strict=True))
+                q = np.concatenate([q, np.stack(self._map(second, pending), axis=1)])
         return GraspBatch.concat([candidates, proposals]), q
 
     def expert_qualities(self, observation: Sample, grasps: GraspBatch) -> np.ndarray:
