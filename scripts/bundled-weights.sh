@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 BIN=.venv/bin
 DATA=runs/data
 W=src/ecnn/weights
-EPOCHS=${EPOCHS:-12}
+EPOCHS=${EPOCHS:-10}
 mkdir -p "$DATA" "$W" runs/logs
 export OMP_NUM_THREADS=1
 
@@ -42,7 +42,8 @@ lane_rgb() {
   train ggcnn-rgb $W/ggcnn-rgb-sim-v1.safetensors --data $DATA/expert-physics \
     --objects expert-train-physics --epochs "$EPOCHS"
   train grconvnet $W/grconvnet-sim-v1.safetensors --data $DATA/expert-physics \
-    --objects expert-train-physics --init runs/grconvnet-cornell.safetensors --epochs 4
+    --objects expert-train-physics --init runs/grconvnet-cornell.safetensors --max-scenes 150 \
+    --epochs 3
 }
 
 lane_depth & a=$!
