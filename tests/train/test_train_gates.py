@@ -37,9 +37,15 @@ def built(tmp_path_factory):
 
 
 def _config(root, kind, **kw):
-    return GateTrainConfig(kind=kind, data=str(root / "ds"), cache=str(root / "cache"),
-                           out=str(root / f"{kind}.safetensors"), experts=EXPERTS, epochs=3,
-                           **kw)
+    return GateTrainConfig(
+        kind=kind,
+        data=str(root / "ds"),
+        cache=str(root / "cache"),
+        out=str(root / f"{kind}.safetensors"),
+        experts=EXPERTS,
+        epochs=3,
+        **kw,
+    )
 
 
 @pytest.mark.parametrize("kind", ["constant", "grasp-image", "stacking"])
@@ -75,8 +81,11 @@ def test_calibrated_average(built):
 
 def test_gate_objects_must_differ_from_expert_training_objects(built, tmp_path):
     e = create("ggcnn")
-    save_weights(e, tmp_path / "g.safetensors",
-                 {"objects": {"train": ["random:600", "random:601"], "validation": []}})
+    save_weights(
+        e,
+        tmp_path / "g.safetensors",
+        {"objects": {"train": ["random:600", "random:601"], "validation": []}},
+    )
     cfg = _config(built, "constant", weights=None)
     cfg.experts = ["ggcnn"]
     # experts built from that weights file trained on random:600, which the gate set contains
@@ -94,28 +103,69 @@ def test_gate_objects_must_differ_from_expert_training_objects(built, tmp_path):
 def test_holdout_and_missing_cache_are_refused(tmp_path):
     _dataset(tmp_path / "hold", ids=[905, 906])
     with pytest.raises(ConfigError, match="hold-out"):
-        train_gate(GateTrainConfig(kind="constant", data=str(tmp_path / "hold"),
-                                   cache=str(tmp_path / "c"), out=str(tmp_path / "o.safetensors"),
-                                   experts=EXPERTS))
+        train_gate(
+            GateTrainConfig(
+                kind="constant",
+                data=str(tmp_path / "hold"),
+                cache=str(tmp_path / "c"),
+                out=str(tmp_path / "o.safetensors"),
+                experts=EXPERTS,
+            )
+        )
     _dataset(tmp_path / "ok", ids=[600, 601, 602])
     with pytest.raises(CacheError, match="no outputs of expert"):
-        train_gate(GateTrainConfig(kind="constant", data=str(tmp_path / "ok"),
-                                   cache=str(tmp_path / "c2"),
-                                   out=str(tmp_path / "o.safetensors"), experts=EXPERTS))
+        train_gate(
+            GateTrainConfig(
+                kind="constant",
+                data=str(tmp_path / "ok"),
+                cache=str(tmp_path / "c2"),
+                out=str(tmp_path / "o.safetensors"),
+                experts=EXPERTS,
+            )
+        )
 
 
 def test_cli_cache_build_info_and_train_gate(tmp_path, capsys):
     _dataset(tmp_path / "ds", ids=range(600, 606))
-    assert main(["cache", "build", "--data", str(tmp_path / "ds"), "--experts",
-                 ",".join(EXPERTS), "--json"]) == 0
+    assert (
+        main(
+            [
+                "cache",
+                "build",
+                "--data",
+                str(tmp_path / "ds"),
+                "--experts",
+                ",".join(EXPERTS),
+                "--json",
+            ]
+        )
+        == 0
+    )
     doc = json.loads(capsys.readouterr().out)
     assert doc["computed"] == {"ggcnn": 6, "gqcnn": 6}
     assert main(["cache", "info", "--cache", str(tmp_path / "ds" / "cache"), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert all(v["complete"] for v in info["experts"].values())
     out = tmp_path / "g.safetensors"
-    assert main(["train", "gate", "image", "--data", str(tmp_path / "ds"), "--out", str(out),
-                 "--experts", ",".join(EXPERTS), "--epochs", "2", "--json"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "gate",
+                "image",
+                "--data",
+                str(tmp_path / "ds"),
+                "--out",
+                str(out),
+                "--experts",
+                ",".join(EXPERTS),
+                "--epochs",
+                "2",
+                "--json",
+            ]
+        )
+        == 0
+    )
     card = json.loads(capsys.readouterr().out)
     assert card["kind"] == "image" and "ecnn train gate image" in card["command"]
     assert np.isfinite(card["validation"]["accuracy"])
