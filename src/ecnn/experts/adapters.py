@@ -17,12 +17,12 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from ecnn.data import transforms
+from ecnn.data.images import fill_holes
 from ecnn.data.sample import Sample
 from ecnn.errors import ConfigError, ImageError
 from ecnn.grasp import GraspBatch
@@ -68,10 +68,7 @@ def fill_invalid_depth(depth: np.ndarray, policy: str = "inpaint", source: str =
         raise ImageError(
             f"depth has {int(bad.sum())} of {bad.size} NaN, inf or non-positive pixels", source
         )
-    filled = np.where(bad, 0.0, d).astype(np.float32)
-    scale = float(filled.max())
-    out = cv2.inpaint(filled / scale, bad.astype(np.uint8), 1, cv2.INPAINT_NS) * scale
-    return np.where(bad, out, d).astype(np.float32)
+    return fill_holes(np.where(bad, 0.0, d), bad)
 
 
 def normalise_depth(depth: np.ndarray) -> np.ndarray:
