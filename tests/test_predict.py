@@ -1,0 +1,80 @@
+"""ecnn predict: best grasps on one RGB-D image, in pixels and metres, with an overlay."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ecnn.cli import main
+from ecnn.data.images import write_depth_tiff, write_png
+from ecnn.ensemble import Ensemble
+from ecnn.errors import ConfigError, ImageError
+from ecnn.experts import create
+from ecnn.gating import create as create_gate
+from ecnn.predict import load_observation, predict
+
+from conftest import make_scene
+
+
+def test_cornell_sample_with_published_grconvnet(shared_data, tmp_path, capsys):
+    weights = tmp_path / "grc.safetensors"
+    published = shared_data / "weights/grconvnet3-cornell-rgbd-ch16/epoch_20_iou_0.97"
+    assert main(["weights", "import", "grconvnet", str(published), "--out", str(weights)]) == 0
+    capsys.readouterr()
+    overlay = tmp_path / "overlay.png"
+    assert (
+        main(
+            [
+                "predict",
+                "--rgb",
+                str(shared_data / "cornell/pcd0100r.png"),
+                "--depth",
+                str(shared_data / "cornell/pcd0100d.tiff"),
+                "--expert",
+                "grconvnet",
+                "--weights",
+                str(weights),
+                "--camera",
+                "realsense",
+                "--overlay",
+                str(overlay),
+                "--json",
+            ]
+        )
+        == 0
+    )
+    doc = json.loads(capsys.readouterr().out)
+    best = doc["grasps"][0]
+    # on the remote control (dark body around column 260-300, rows 250-360 of the image)
+    assert 255 <= best["u"] <= 305 and 245 <= best["v"] <= 365
+    assert best["quality"] >= max(g["quality"] for g in doc["grasps"])
+    assert len(best["position_m"]) == 3 and best["opening_m"] > 0
+    assert overlay.stat().st_size > 10_000
+
+
+def test_ensemble_prediction_is_sorted_and_in_the_image(tmp_path):
+    scene = make_scene(size=300, n_grasps=4)
+    write_png(tmp_path / "r.png", scene.rgb)
+    write_depth_tiff(tmp_path / "d.tiff", scene.depth)
+    obs = load_observation(tmp_path / "r.png", tmp_path / "d.tiff", None)
+    ens = Ensemble([create("ggcnn"), create("gqcnn")], create_gate("average", 2))
+    out = predict(obs, ens, candidates=40, proposals=2)
+    assert np.all(np.diff(out.grasps.quality) <= 1e-12)
+    assert np.all((out.grasps.u >= 0) & (out.grasps.u < 300))
+    assert "position_m" not in out.to_dict(3)["grasps"][0]
+
+
+def test_bad_input(tmp_path, capsys):
+    scene = make_scene(size=64)
+    write_png(tmp_path / "r.png", scene.rgb)
+    write_depth_tiff(tmp_path / "d.tiff", scene.depth[:32])
+    with pytest.raises(ImageError, match="d.tiff"):
+        load_observation(tmp_path / "r.png", tmp_path / "d.tiff", None)
+    assert main(["predict", "--rgb", "a.png", "--depth", "b.tiff"]) == 2
+    assert "exactly one of --ensemble" in capsys.readouterr().err
+    write_depth_tiff(tmp_path / "d.tiff", scene.depth)
+    obs = load_observation(tmp_path / "r.png", tmp_path / "d.tiff", None)
+    with pytest.raises(ConfigError, match="no camera preset"):
+        predict(obs, create("gqcnn"))
