@@ -11,11 +11,22 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from ecnn.cli import bench, cache, dataset, evaluate, experts, predict, sim, train, weights
+from ecnn.cli import (
+    bench,
+    cache,
+    dataset,
+    evaluate,
+    experts,
+    predict,
+    sim,
+    train,
+    trial,
+    weights,
+)
 from ecnn.cli.common import run_command
 from ecnn.errors import EcnnError
 
-GROUPS = (dataset, sim, experts, weights, train, cache, evaluate, predict, bench)
+GROUPS = (dataset, sim, experts, weights, train, cache, evaluate, trial, predict, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,58 @@
+"""``ecnn trial``: grasp trials of every policy on the same simulated scenes (Table I)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from ecnn.cli.common import add_command
+
+
+def _trial(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    from tqdm import tqdm
+
+    from ecnn.ensemble import Ensemble
+    from ecnn.evaluate.run import ensemble_files
+    from ecnn.trial import TrialSettings, markdown, run_trials
+
+    files = ensemble_files(args.ensemble)
+    first = Ensemble.load(files[0])
+    ensembles = [first] + [Ensemble.load(f, experts=first.experts) for f in files[1:]]
+    policies = (
+        args.policies.split(",") if args.policies else first.names + [e.kind for e in ensembles]
+    )
+    settings = TrialSettings(
+        args.objects, args.poses, args.repeats, args.seed, args.arm, args.candidates
+    )
+    result = run_trials(
+        ensembles,
+        [p.strip() for p in policies if p.strip()],
+        settings,
+        lambda jobs: tqdm(jobs, desc="trials", unit="scene", disable=None),
+    )
+    return result, markdown(result)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``trial`` command."""
+    p = add_command(
+        sub, "trial", _trial, "grasp trials: each expert and combiner on the same scenes, Panda arm"
+    )
+    p.add_argument(
+        "--ensemble",
+        required=True,
+        action="append",
+        help="ensemble file, or a folder of them (one per combiner; repeatable)",
+    )
+    p.add_argument("--objects", default="trial", help="object spec (default: the trial set)")
+    p.add_argument("--poses", type=int, default=3, help="poses per object (default 3)")
+    p.add_argument("--repeats", type=int, default=1, help="more scenes per pose (default 1)")
+    p.add_argument("--policies", help="comma-separated experts and combiners (default: all)")
+    p.add_argument(
+        "--arm",
+        choices=("panda", "hand"),
+        default="panda",
+        help="7-DoF Panda arm (default) or the floating hand",
+    )
+    p.add_argument("--candidates", type=int, default=64, help="antipodal candidates per scene")
+    p.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")

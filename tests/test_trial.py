@@ -1,0 +1,44 @@
+"""Grasp trials: every policy on the same scene and candidates, counted per object."""
+
+from __future__ import annotations
+
+import pytest
+
+from ecnn.ensemble import Ensemble
+from ecnn.errors import ConfigError
+from ecnn.experts import create
+from ecnn.gating import create as create_gate
+from ecnn.trial import TrialSettings, markdown, run_trials
+
+
+@pytest.fixture(scope="module")
+def ensembles():
+    experts = [create("ggcnn"), create("gqcnn")]
+    return [
+        Ensemble(experts, create_gate("average", 2)),
+        Ensemble(experts, create_gate("constant", 2)),
+    ]
+
+
+def test_same_scene_same_candidates_for_every_policy(ensembles):
+    settings = TrialSettings(objects="cube", poses=2, seed=1, robot="hand", candidates=16)
+    out = run_trials(ensembles, ["ggcnn", "gqcnn", "average", "constant"], settings)
+    assert out["trials_per_policy"] == 2 and len(out["trials"]) == 8
+    by = {(t["policy"], t["pose"]): t for t in out["trials"]}
+    for pose in range(2):
+        # a constant gate at its start is the average: same grasp, same outcome
+        assert by[("average", pose)]["grasp"] == by[("constant", pose)]["grasp"]
+        assert by[("average", pose)]["outcome"] == by[("constant", pose)]["outcome"]
+    assert sum(out["totals"].values()) == sum(t["outcome"] == "success" for t in out["trials"])
+    assert "| total |" in markdown(out)
+    again = run_trials(ensembles, ["gqcnn"], settings)
+    assert [t["grasp"] for t in again["trials"]] == [
+        t["grasp"] for t in out["trials"] if t["policy"] == "gqcnn"
+    ]
+
+
+def test_unknown_policy_and_robot(ensembles):
+    with pytest.raises(ConfigError, match="neither an expert"):
+        run_trials(ensembles, ["grasp-image"], TrialSettings(objects="cube", poses=1))
+    with pytest.raises(ConfigError, match="--arm"):
+        run_trials(ensembles, ["average"], TrialSettings(objects="cube", robot="ur5"))
