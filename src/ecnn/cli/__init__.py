@@ -15,6 +15,7 @@ from ecnn.cli import (
     bench,
     cache,
     dataset,
+    demo,
     evaluate,
     experts,
     predict,
@@ -26,7 +27,7 @@ from ecnn.cli import (
 from ecnn.cli.common import run_command
 from ecnn.errors import EcnnError
 
-GROUPS = (dataset, sim, experts, weights, train, cache, evaluate, trial, predict, bench)
+GROUPS = (demo, dataset, sim, experts, weights, train, cache, evaluate, trial, predict, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,110 @@
+"""The demo's report: ``report.md`` and ``report.html`` with both tables and the figures."""
+
+from __future__ import annotations
+
+import html
+from pathlib import Path
+from typing import Any
+
+from ecnn.evaluate.run import table
+from ecnn.fileio import write_bytes
+from ecnn.trial import markdown
+
+
+def _markdown(result: dict[str, Any], figures: list[Path]) -> str:
+    ev, tr = result["evaluation"], result["trials"]
+    gen = result["generated"]
+    lines = [
+        "# ecnn demo report",
+        "",
+        f"Seed {result['seed']}{', quick size' if result['quick'] else ''}. Test objects are "
+        "random_urdfs 750-899, gate-train objects 600-749, expert-train objects 000-599; the "
+        "hold-out 900-999 is not used.",
+        "",
+        "## Data",
+        "",
+        "| set | scenes | grasps | antipodal success | random success | invalid |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, g in gen.items():
+        lines.append(
+            f"| {name} | {g['scenes']} | {g['grasps']} | "
+            f"{g['success_rate_antipodal']:.3f} | {g['success_rate_random']:.3f} | "
+            f"{g['invalid']:.3f} |"
+        )
+    lines += [
+        "",
+        "## Grasp classification accuracy (paper Fig. 3)",
+        "",
+        f"{ev['grasps']} labelled grasps in {ev['scenes']} test scenes "
+        f"({ev['positives']} successes); 95 % bootstrap intervals over scenes; best "
+        f"single expert: {ev['best_expert']}.",
+        "",
+        table(ev),
+        "",
+    ]
+    if ev.get("detection"):
+        det = ", ".join(f"{k} {v:.3f}" for k, v in ev["detection"].items())
+        lines += [f"IoU detection accuracy (top-1 proposal): {det}.", ""]
+    lines += [
+        "## Panda grasp trials (paper Table I)",
+        "",
+        f"{tr['trials_per_object']} scenes per object, the same scene and candidates for "
+        "every policy; best policy per row in bold.",
+        "",
+        markdown(tr),
+        "",
+    ]
+    lines += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures] + [""]
+    lines += [
+        "## Timings (s)",
+        "",
+        ", ".join(f"{k} {v}" for k, v in result["timings_s"].items()),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _html(md: str) -> str:
+    """A plain HTML rendering of the report's Markdown (headings, tables, images, text)."""
+    body, in_table = [], False
+    for line in md.splitlines():
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if set("".join(cells)) <= set("-"):
+                continue
+            if not in_table:
+                body.append("<table>")
+                in_table = True
+            row = "".join(f"<td>{html.escape(c).replace('**', '')}</td>" for c in cells)
+            body.append(f"<tr>{row}</tr>")
+            continue
+        if in_table:
+            body.append("</table>")
+            in_table = False
+        if line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            body.append(f"<h{level}>{html.escape(line[level:].strip())}</h{level}>")
+        elif line.startswith("!["):
+            src = line[line.index("(") + 1 : -1]
+            body.append(f'<img src="{html.escape(src)}" alt="{html.escape(src)}">')
+        elif line:
+            body.append(f"<p>{html.escape(line)}</p>")
+    if in_table:
+        body.append("</table>")
+    style = (
+        "body{font-family:sans-serif;max-width:70em;margin:2em auto}table{border-collapse:"
+        "collapse}td{border:1px solid #bbb;padding:2px 6px;font-size:90%}img{max-width:100%}"
+    )
+    return (
+        f"<!doctype html><html><head><meta charset='utf-8'><title>ecnn demo report</title>"
+        f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n"
+    )
+
+
+def write_report(out: Path, result: dict[str, Any], figures: list[Path]) -> tuple[Path, Path]:
+    """Write ``out/report.md`` and ``out/report.html`` (atomically)."""
+    md = _markdown(result, figures)
+    write_bytes(out / "report.md", md.encode())
+    write_bytes(out / "report.html", _html(md).encode())
+    return out / "report.md", out / "report.html"
