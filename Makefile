@@ -1,10 +1,10 @@
-# Two commands for a newcomer: `make test` (and, later, `make demo`). Both create or reuse .venv.
+# Two commands for a newcomer: `make demo` and `make test`. Both create or reuse .venv.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv test lint weights clean
+.PHONY: venv demo test lint weights clean
 
 venv: $(STAMP)
 
@@ -16,6 +16,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet pybullet==3.2.7
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
+
+# The main job: fresh data, cache, gates, evaluation, Panda trials and a report in runs/demo.
+demo: venv
+	$(BIN)/ecnn demo --out runs/demo
 
 lint: venv
 	$(BIN)/ruff check src tests benchmarks

@@ -72,8 +72,9 @@ def test_bad_input(tmp_path, capsys):
     write_depth_tiff(tmp_path / "d.tiff", scene.depth[:32])
     with pytest.raises(ImageError, match="d.tiff"):
         load_observation(tmp_path / "r.png", tmp_path / "d.tiff", None)
-    assert main(["predict", "--rgb", "a.png", "--depth", "b.tiff"]) == 2
-    assert "exactly one of --ensemble" in capsys.readouterr().err
+    both = ["--ensemble", "e.safetensors", "--expert", "ggcnn"]
+    assert main(["predict", "--rgb", "a.png", "--depth", "b.tiff", *both]) == 2
+    assert "not both" in capsys.readouterr().err
     write_depth_tiff(tmp_path / "d.tiff", scene.depth)
     obs = load_observation(tmp_path / "r.png", tmp_path / "d.tiff", None)
     with pytest.raises(ConfigError, match="no camera preset"):

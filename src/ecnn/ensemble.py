@@ -24,7 +24,7 @@ import torch
 from ecnn.data.sample import Sample
 from ecnn.errors import ConfigError, FormatError, WeightsError
 from ecnn.experts.base import Expert, GenerativeExpert, torch_threads
-from ecnn.experts.registry import bundled_weights, create, load_state
+from ecnn.experts.registry import WEIGHTS_DIR, bundled_weights, create, load_state
 from ecnn.fileio import atomic_path, read_json, write_json
 from ecnn.gating import Gate, combine
 from ecnn.gating import create as create_gate
@@ -273,6 +273,16 @@ class Ensemble:
 
 FORMAT = "ecnn-ensemble"
 VERSION = 1
+BUNDLED = WEIGHTS_DIR / "ensemble-sim-v1"
+"""The bundled ensemble: one file per combiner, gates trained by a full ``ecnn demo`` run."""
+
+
+def bundled(kind: str | None = None) -> Path:
+    """The bundled ensemble folder, or the file of one combiner ``kind``."""
+    path = BUNDLED if kind is None else BUNDLED / f"{kind}.safetensors"
+    if not path.exists():
+        raise WeightsError(f"no bundled ensemble at {path}; pass --ensemble FILE")
+    return path
 
 
 def _expert_entry(expert: Expert) -> dict[str, Any]:

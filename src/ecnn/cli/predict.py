@@ -58,7 +58,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="preset (sim, realsense) or a camera JSON file; with it the "
         "grasps are also given in metres",
     )
-    p.add_argument("--ensemble", help="ensemble file (.safetensors with its .json)")
+    p.add_argument(
+        "--ensemble",
+        help="ensemble file (.safetensors with its .json; default: the "
+        "bundled grasp-image ensemble)",
+    )
     p.add_argument("--expert", help="a single expert by name instead of an ensemble")
     p.add_argument("--weights", help="weights tag or file for --expert")
     p.add_argument("--overlay", help="write the image with the grasps drawn (PNG)")

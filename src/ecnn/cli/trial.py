@@ -11,11 +11,11 @@ from ecnn.cli.common import add_command
 def _trial(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     from tqdm import tqdm
 
-    from ecnn.ensemble import Ensemble
+    from ecnn.ensemble import Ensemble, bundled
     from ecnn.evaluate.run import ensemble_files
     from ecnn.trial import TrialSettings, markdown, run_trials
 
-    files = ensemble_files(args.ensemble)
+    files = ensemble_files(args.ensemble or [bundled()])
     first = Ensemble.load(files[0])
     ensembles = [first] + [Ensemble.load(f, experts=first.experts) for f in files[1:]]
     policies = (
