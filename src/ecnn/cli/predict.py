@@ -18,16 +18,17 @@ def _camera(value: str | None) -> Any:
 
 
 def _predict(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
-    from ecnn.ensemble import Ensemble
+    from ecnn.ensemble import Ensemble, bundled
     from ecnn.errors import ConfigError
     from ecnn.experts import create
     from ecnn.predict import draw_overlay, load_observation, predict
 
-    if (args.ensemble is None) == (args.expert is None):
-        raise ConfigError("give exactly one of --ensemble FILE and --expert NAME")
-    scorer = (
-        Ensemble.load(args.ensemble) if args.ensemble else create(args.expert, weights=args.weights)
-    )
+    if args.ensemble is not None and args.expert is not None:
+        raise ConfigError("give one of --ensemble FILE and --expert NAME, not both")
+    if args.expert is not None:
+        scorer = create(args.expert, weights=args.weights)
+    else:
+        scorer = Ensemble.load(args.ensemble or bundled("grasp-image"))
     obs = load_observation(args.rgb, args.depth, _camera(args.camera))
     result = predict(obs, scorer, args.candidates, args.proposals, args.seed)
     doc = {"rgb": args.rgb, "depth": args.depth, **result.to_dict(args.top)}
