@@ -84,7 +84,7 @@ def test_gate_objects_must_differ_from_expert_training_objects(built, tmp_path):
     save_weights(
         e,
         tmp_path / "g.safetensors",
-        {"objects": {"train": ["random:600", "random:601"], "validation": []}},
+        {"object_ids": {"train": ["random:600", "random:601"], "validation": []}},
     )
     cfg = _config(built, "constant", weights=None)
     cfg.experts = ["ggcnn"]

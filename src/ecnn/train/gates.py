@@ -72,13 +72,13 @@ class GateData:
 
 
 def check_disjoint(experts: list[Expert], objects: list[str]) -> None:
-    """Refuse gate-train objects that an expert's model card says it trained on."""
+    """Refuse gate-train objects that an expert's model card says it trained or validated on."""
     for e in experts:
         card = e.weights.card if e.weights is not None else {}
-        trained = set(card.get("objects", {}).get("train", [])) | set(
-            card.get("objects", {}).get("validation", [])
+        used = card.get("object_ids", {})
+        shared = sorted(
+            (set(used.get("train", [])) | set(used.get("validation", []))) & set(objects)
         )
-        shared = sorted(trained & set(objects))
         if shared:
             raise ConfigError(
                 f"--data: gate-train objects {shared[:5]} were used to train expert "
