@@ -104,7 +104,7 @@ def test_resize_crop_and_serialisation(tmp_path):
     p = np.array([0.03, -0.04, 0.01])
     u, v, _ = cam.project(p)
     us, vs, _ = small.project(p)
-    assert (us, vs) == pytest.approx((u / 2, v / 2))
+    assert (us, vs) == pytest.approx(((u + 0.5) / 2 - 0.5, (v + 0.5) / 2 - 0.5))
     crop = cam.cropped(50, 40, 200, 200)
     uc, vc, _ = crop.project(p)
     assert (uc, vc) == pytest.approx((u - 50, v - 40))

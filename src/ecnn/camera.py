@@ -36,9 +36,17 @@ class Intrinsics:
         return cls(f, f, width / 2, height / 2, width, height)
 
     def scaled(self, width: int, height: int) -> Intrinsics:
-        """The same lens for an image resized to ``width`` x ``height``."""
+        """The same lens for an image resized to ``width`` x ``height`` (pixel centres at
+        integer coordinates, as OpenCV's resize: ``c' = (c + 0.5) * s - 0.5``)."""
         sx, sy = width / self.width, height / self.height
-        return Intrinsics(self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy, width, height)
+        return Intrinsics(
+            self.fx * sx,
+            self.fy * sy,
+            (self.cx + 0.5) * sx - 0.5,
+            (self.cy + 0.5) * sy - 0.5,
+            width,
+            height,
+        )
 
     def cropped(self, left: int, top: int, width: int, height: int) -> Intrinsics:
         """The same lens for the crop whose top-left pixel is ``(left, top)``."""
