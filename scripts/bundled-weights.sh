@@ -40,10 +40,10 @@ lane_depth() {
 
 lane_rgb() {
   train ggcnn-rgb $W/ggcnn-rgb-sim-v1.safetensors --data $DATA/expert-physics \
-    --objects expert-train-physics --epochs "$EPOCHS"
+    --objects expert-train-physics --epochs $((2 * EPOCHS))  # RGB learns slower
   train grconvnet $W/grconvnet-sim-v1.safetensors --data $DATA/expert-physics \
     --objects expert-train-physics --init runs/grconvnet-cornell.safetensors --max-scenes 150 \
-    --epochs 3
+    --epochs 3 --lr 1e-4  # 1e-3 undid the Cornell start (validation 0.09 against 0.29)
 }
 
 lane_depth & a=$!
