@@ -22,6 +22,7 @@ from ecnn.errors import ConfigError
 from ecnn.evaluate.figures import accuracy_bars, gate_weights
 from ecnn.evaluate.run import evaluate, table
 from ecnn.experts import bundled_weights, create
+from ecnn.experts.registry import DEFAULT_WEIGHTS
 from ecnn.fileio import write_json
 from ecnn.report import write_report
 from ecnn.sim.generate import generate
@@ -30,7 +31,6 @@ from ecnn.trial import TrialSettings, markdown, run_trials
 
 log = logging.getLogger(__name__)
 EXPERTS = ("ggcnn", "ggcnn-rgb", "gqcnn", "grconvnet")
-WEIGHTS = "sim-v1"
 COMBINERS = (
     ("average", False),
     ("constant", False),
@@ -60,10 +60,10 @@ QUICK = DemoSize(16, 12, 12, 3, 100, "cube,duck", 1)
 
 
 def _experts() -> list[Any]:
-    missing = [n for n in EXPERTS if WEIGHTS not in bundled_weights(n)]
+    missing = [n for n in EXPERTS if DEFAULT_WEIGHTS not in bundled_weights(n)]
     if missing:
-        raise ConfigError(f"no bundled {WEIGHTS} weights for {missing}; run `make weights`")
-    return [create(n, weights=WEIGHTS) for n in EXPERTS]
+        raise ConfigError(f"no bundled {DEFAULT_WEIGHTS} weights for {missing}; run `make weights`")
+    return [create(n, weights=DEFAULT_WEIGHTS) for n in EXPERTS]
 
 
 def run_demo(
@@ -110,7 +110,7 @@ def run_demo(
                     str(caches["gate-train"]),
                     str(ensembles / f"{name}.safetensors"),
                     experts=list(EXPERTS),
-                    weights=WEIGHTS,
+                    weights=DEFAULT_WEIGHTS,
                     calibrate=calibrate,
                     epochs=size.gate_epochs,
                     seed=seed,

@@ -41,6 +41,7 @@ def setup(tmp_path_factory):
                 str(root / "gate" / "cache"),
                 str(root / "ens" / f"{kind}.safetensors"),
                 experts=EXPERTS,
+                weights="random",
                 epochs=2,
             )
         )

@@ -43,6 +43,7 @@ def _config(root, kind, **kw):
         cache=str(root / "cache"),
         out=str(root / f"{kind}.safetensors"),
         experts=EXPERTS,
+        weights="random",
         epochs=3,
         **kw,
     )
@@ -86,7 +87,7 @@ def test_gate_objects_must_differ_from_expert_training_objects(built, tmp_path):
         tmp_path / "g.safetensors",
         {"object_ids": {"train": ["random:600", "random:601"], "validation": []}},
     )
-    cfg = _config(built, "constant", weights=None)
+    cfg = _config(built, "constant")
     cfg.experts = ["ggcnn"]
     # experts built from that weights file trained on random:600, which the gate set contains
     import ecnn.train.gates as gates

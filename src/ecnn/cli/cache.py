@@ -15,7 +15,8 @@ def experts_from_args(names: str, weights: str | None) -> list[Any]:
     """Experts named in ``--experts`` (comma-separated) with ``--weights`` (tag or default)."""
     from ecnn.experts import create
 
-    return [create(n.strip(), weights=weights) for n in names.split(",") if n.strip()]
+    tag = None if weights == "random" else weights
+    return [create(n.strip(), weights=tag) for n in names.split(",") if n.strip()]
 
 
 def _build(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
@@ -64,7 +65,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", required=True, help="dataset folder")
     p.add_argument("--cache", default=None, help="cache folder (default DATA/cache)")
     p.add_argument("--experts", default=DEFAULT_EXPERTS, help="comma-separated expert names")
-    p.add_argument("--weights", default=None, help="weights tag for every expert")
+    p.add_argument(
+        "--weights",
+        default="sim-v1",
+        help="weights tag (or 'random' for random init) of every expert (sim-v1)",
+    )
     p.add_argument(
         "--ray",
         metavar="ADDRESS",

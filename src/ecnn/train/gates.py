@@ -22,6 +22,7 @@ from ecnn.ensemble import Ensemble
 from ecnn.errors import ConfigError
 from ecnn.evaluate.metrics import accuracy
 from ecnn.experts import Expert, create
+from ecnn.experts.registry import DEFAULT_WEIGHTS
 from ecnn.gating import GATES, Gate, combine
 from ecnn.gating import create as create_gate
 from ecnn.gating.calibration import PlattCalibration, Stacking
@@ -41,7 +42,7 @@ class GateTrainConfig:
     cache: str
     out: str
     experts: list[str] = field(default_factory=lambda: ["ggcnn", "ggcnn-rgb", "gqcnn", "grconvnet"])
-    weights: str | None = None
+    weights: str | None = DEFAULT_WEIGHTS
     calibrate: bool = False
     objects: str | None = None
     epochs: int = 40
@@ -193,7 +194,7 @@ def train_gate(config: GateTrainConfig) -> dict[str, Any]:
     dataset = open_dataset(config.data)
     cache = ExpertCache(config.cache, dataset)
     experts = [
-        create(name) if config.weights is None else create(name, weights=config.weights)
+        create(name, weights=None if config.weights in (None, "random") else config.weights)
         for name in config.experts
     ]
     train_idx, val_idx, objects = select_scenes(
