@@ -119,7 +119,11 @@ class Ensemble:
         return chunks + maps if n >= LONG_FIRST else maps + chunks
 
     def _run(
-        self, observation: Sample, candidates: GraspBatch, k: int
+        self,
+        observation: Sample,
+        candidates: GraspBatch,
+        k: int,
+        place: Callable[[GraspBatch], GraspBatch] | None = None,
     ) -> tuple[GraspBatch, np.ndarray]:
         """Every expert's quality on ``candidates`` plus ``k`` proposals per generative expert.
 
@@ -148,6 +152,8 @@ class Ensemble:
                 maps[i] = m if part is None else maps[i]
                 parts[i].append(q_part)
             proposals = GraspBatch.concat([r[1] for r in results])
+            if place is not None:
+                proposals = place(proposals)
             q = np.stack([np.concatenate(p) for p in parts], axis=1)
             if len(proposals):
                 pending = list(zip(self.experts, maps, strict=True))
@@ -182,13 +188,18 @@ class Ensemble:
         return self.combine(observation, grasps, self.expert_qualities(observation, grasps))
 
     def propose(
-        self, observation: Sample, candidates: GraspBatch, k: int = 5
+        self,
+        observation: Sample,
+        candidates: GraspBatch,
+        k: int = 5,
+        place: Callable[[GraspBatch], GraspBatch] | None = None,
     ) -> tuple[GraspBatch, EnsembleScore]:
         """Candidates merged with ``k`` proposals per generative expert, all scored, best first.
 
-        The returned grasps carry the ensemble quality in their quality column.
+        ``place`` (e.g. :func:`ecnn.sim.sampler.place_grasps`) sets the proposals' gripper depth
+        before they are scored. The returned grasps carry the ensemble quality.
         """
-        grasps, q = self._run(observation, candidates, k)
+        grasps, q = self._run(observation, candidates, k, place)
         result = self.combine(observation, grasps, q)
         order = np.argsort(-result.quality, kind="stable")
         weights = None if result.weights is None else result.weights[order]

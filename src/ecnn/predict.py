@@ -19,7 +19,7 @@ from ecnn.experts.adapters import fill_invalid_depth
 from ecnn.experts.base import Expert, GenerativeExpert
 from ecnn.fileio import atomic_path
 from ecnn.grasp import GraspBatch
-from ecnn.sim.sampler import sample_grasps
+from ecnn.sim.sampler import place_grasps, sample_grasps
 
 PRESET_BY_SIZE = {(300, 300): "sim", (480, 640): "realsense"}
 
@@ -89,12 +89,16 @@ def predict(
     camera = observation.camera or default_camera(observation.shape)
     rng = np.random.default_rng(seed)
     cand, _ = sample_grasps(observation.depth, camera, candidates, rng, observation.mask)
+
+    def place(g: GraspBatch) -> GraspBatch:
+        return place_grasps(observation.depth, camera, g)
+
     if isinstance(scorer, Ensemble):
-        grasps, _ = scorer.propose(observation, cand, proposals)
+        grasps, _ = scorer.propose(observation, cand, proposals, place)
         return Prediction(grasps, observation.camera, len(grasps))
     if isinstance(scorer, GenerativeExpert):
         maps = scorer.maps(observation)
-        cand = GraspBatch.concat([cand, scorer.propose(observation, proposals, maps)])
+        cand = GraspBatch.concat([cand, place(scorer.propose(observation, proposals, maps))])
         q = scorer.read_out(maps, cand)
     else:
         q = scorer.score(observation, cand)

@@ -2,7 +2,8 @@
 
 For each object and pose one scene is drawn (seeded by ``(seed, object, pose)``); every policy
 sees the same overhead RGB-D image and the same candidate set (antipodal samples on the depth
-image, without the object mask, plus each generative expert's proposals), picks its best
+image, without the object mask, plus each generative expert's proposals, their gripper depth
+set as the sampler sets it), picks its best
 candidate, and the robot executes it from the same saved simulator state. A policy is an expert
 alone (its own quality) or a combiner (the ensemble quality).
 """
@@ -21,7 +22,7 @@ from ecnn.sim.arm import PandaArm
 from ecnn.sim.hand import FloatingHand
 from ecnn.sim.objects import parse_objects
 from ecnn.sim.outcome import Outcome
-from ecnn.sim.sampler import sample_grasps
+from ecnn.sim.sampler import place_grasps, sample_grasps
 from ecnn.sim.scene import SimScene
 
 ROBOTS = ("panda", "hand")
@@ -89,7 +90,12 @@ def run_trials(
             cand, _ = sample_grasps(
                 sample.depth, sim.camera, settings.candidates, rng, antipodal_fraction=1.0
             )
-            grasps, scored = base.propose(sample, cand, settings.proposals)
+            grasps, scored = base.propose(
+                sample,
+                cand,
+                settings.proposals,
+                place=lambda g, d=sample.depth, cam=sim.camera: place_grasps(d, cam, g),
+            )
             state = sim.save()
             for policy, score in scorers.items():
                 q = score(sample, grasps, scored.experts)

@@ -7,9 +7,16 @@ import pytest
 
 from ecnn.camera import Camera
 from ecnn.errors import ConfigError, ImageError
-from ecnn.grasp import angle_difference
+from ecnn.grasp import GraspBatch, angle_difference
 from ecnn.sim.analytic import PANDA, pixels_per_metre
-from ecnn.sim.sampler import ANTIPODAL, FLOOR_MARGIN, RANDOM, RANDOM_MARGIN, sample_grasps
+from ecnn.sim.sampler import (
+    ANTIPODAL,
+    FLOOR_MARGIN,
+    RANDOM,
+    RANDOM_MARGIN,
+    place_grasps,
+    sample_grasps,
+)
 
 from conftest import make_scene
 
@@ -172,3 +179,15 @@ def test_bad_input_raises_typed_errors_naming_the_argument(kwargs, error, name):
     args.update(kwargs)
     with pytest.raises(error, match=name):
         sample_grasps(rng=np.random.default_rng(0), **args)
+
+
+def test_place_grasps_puts_the_tip_below_the_top_and_above_the_floor():
+    cam = Camera.overhead()
+    depth = np.full((300, 300), 0.6)
+    depth[130:170, 140:160] = 0.55  # a 5 cm tall box
+    # across the box (fingers on the table) and along it (fingers land on the box)
+    g = GraspBatch.create([150.0, 150.0], [150.0, 150.0], 0.55, [40.0, 20.0], [0.0, np.pi / 2])
+    placed = place_grasps(depth, cam, g)
+    assert placed.depth[0] == pytest.approx(0.565)
+    assert placed.depth[1] <= 0.55 - FLOOR_MARGIN + 1e-9
+    assert np.array_equal(placed.data[:, [0, 1, 3, 4]], g.data[:, [0, 1, 3, 4]])

@@ -280,3 +280,40 @@ def sample_grasps(
         [np.full(len(anti), ANTIPODAL, np.int8), np.full(len(rand), RANDOM, np.int8)]
     )
     return GraspBatch.concat([anti, rand]), codes
+
+
+def place_grasps(
+    depth: np.ndarray,
+    camera: Camera,
+    grasps: GraspBatch,
+    offset: float = 0.015,
+    gripper: Gripper = PANDA,
+) -> GraspBatch:
+    """The grasps with the depth the samplers give: ``offset`` below the highest point between
+    the fingers, kept :data:`FLOOR_MARGIN` above what lies under them.
+
+    For grasps whose depth was read at their centre pixel (generative proposals): closing at
+    the surface itself grips nothing.
+    """
+    if len(grasps) == 0:
+        return grasps
+    d_img = check_depth(depth, camera)
+    c, s = np.cos(grasps.angle), np.sin(grasps.angle)
+    half = grasps.width / 2
+    top = _segment_profile(
+        d_img, grasps.u - half * c, grasps.v + half * s, grasps.u + half * c, grasps.v - half * s
+    ).min(axis=1)
+    placed = top + offset
+    ppm = pixels_per_metre(camera, placed)
+    floor = finger_floor(
+        d_img,
+        grasps.u,
+        grasps.v,
+        grasps.angle,
+        grasps.width,
+        gripper.finger_width * ppm,
+        gripper.finger_thickness * ppm,
+    )
+    data = grasps.data.copy()
+    data[:, 2] = np.minimum(placed, floor - FLOOR_MARGIN)
+    return GraspBatch(data)
