@@ -92,6 +92,7 @@ def test_cli_writes_table_and_figure(setup, tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["best_expert"] in EXPERTS
     assert (tmp_path / "accuracy.png").stat().st_size > 1000
+    assert len(doc["figures"]) == 1  # no image gate among average and constant
     assert "| average |" in (tmp_path / "evaluation.md").read_text()
 
 

@@ -10,9 +10,11 @@ from ecnn.cli.common import add_command
 
 
 def _evaluate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
-    from ecnn.evaluate.figures import accuracy_bars
-    from ecnn.evaluate.run import evaluate, table
-    from ecnn.fileio import write_bytes, write_json
+    from ecnn.data import open_dataset
+    from ecnn.ensemble import Ensemble
+    from ecnn.evaluate.figures import accuracy_bars, gate_weights
+    from ecnn.evaluate.run import ensemble_files, evaluate, table
+    from ecnn.fileio import read_json, write_bytes, write_json
 
     result = evaluate(
         args.data, args.ensemble, cache=args.cache, rounds=args.rounds, seed=args.seed
@@ -22,7 +24,16 @@ def _evaluate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         out = Path(args.out)
         write_json(out / "evaluation.json", result)
         write_bytes(out / "evaluation.md", (text + "\n").encode())
-        result["figures"] = [str(accuracy_bars(result, out / "accuracy.png"))]
+        figures = [accuracy_bars(result, out / "accuracy.png")]
+        kinds = {
+            f: read_json(f.with_suffix(".json"))["combiner"]["kind"]
+            for f in ensemble_files(args.ensemble)
+        }
+        gated = [f for f, kind in kinds.items() if kind in ("grasp-image", "image")]
+        if gated:
+            ens = Ensemble.load(gated[0])
+            figures.append(gate_weights(open_dataset(args.data), ens, out / "gates.png"))
+        result["figures"] = [str(f) for f in figures]
     return result, text
 
 
