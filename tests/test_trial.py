@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from ecnn.ensemble import Ensemble
@@ -42,3 +44,23 @@ def test_unknown_policy_and_robot(ensembles):
         run_trials(ensembles, ["grasp-image"], TrialSettings(objects="cube", poses=1))
     with pytest.raises(ConfigError, match="--arm"):
         run_trials(ensembles, ["average"], TrialSettings(objects="cube", robot="ur5"))
+
+
+def test_cli_uses_the_bundled_ensemble(capsys):
+    from ecnn.cli import main
+
+    assert main(["trial", "--objects", "cube", "--poses", "1", "--arm", "hand", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["policies"] == [
+        "ggcnn",
+        "ggcnn-rgb",
+        "gqcnn",
+        "grconvnet",
+        "average",
+        "calibrated",
+        "constant",
+        "grasp-image",
+        "image",
+        "stacking",
+    ]
+    assert doc["trials_per_policy"] == 1 and len(doc["trials"]) == 10

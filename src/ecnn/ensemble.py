@@ -282,6 +282,13 @@ class Ensemble:
         )
 
 
+def load_ensembles(paths: Sequence[str | Path]) -> list[Ensemble]:
+    """Several ensemble files over the same experts, which are built once and checked against
+    every file's fingerprints."""
+    first = Ensemble.load(paths[0])
+    return [first] + [Ensemble.load(p, experts=first.experts) for p in paths[1:]]
+
+
 FORMAT = "ecnn-ensemble"
 VERSION = 1
 BUNDLED = WEIGHTS_DIR / "ensemble-sim-v1"

@@ -11,13 +11,12 @@ from ecnn.cli.common import add_command
 def _trial(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     from tqdm import tqdm
 
-    from ecnn.ensemble import Ensemble, bundled
+    from ecnn.ensemble import bundled, load_ensembles
     from ecnn.evaluate.run import ensemble_files
     from ecnn.trial import TrialSettings, markdown, run_trials
 
-    files = ensemble_files(args.ensemble or [bundled()])
-    first = Ensemble.load(files[0])
-    ensembles = [first] + [Ensemble.load(f, experts=first.experts) for f in files[1:]]
+    ensembles = load_ensembles(ensemble_files(args.ensemble or [bundled()]))
+    first = ensembles[0]
     policies = (
         args.policies.split(",") if args.policies else first.names + [e.kind for e in ensembles]
     )
@@ -40,9 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--ensemble",
-        required=True,
         action="append",
-        help="ensemble file, or a folder of them (one per combiner; repeatable)",
+        help="ensemble file, or a folder of them (one per combiner; repeatable; default: the "
+        "bundled ensemble)",
     )
     p.add_argument("--objects", default="trial", help="object spec (default: the trial set)")
     p.add_argument("--poses", type=int, default=3, help="poses per object (default 3)")

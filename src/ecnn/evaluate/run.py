@@ -18,7 +18,7 @@ from tqdm import tqdm
 from ecnn.cache import ExpertCache
 from ecnn.data import open_dataset
 from ecnn.data.base import GraspDataset
-from ecnn.ensemble import Ensemble
+from ecnn.ensemble import Ensemble, load_ensembles
 from ecnn.errors import ConfigError
 from ecnn.evaluate.metrics import bootstrap, summarize
 from ecnn.experts.base import GenerativeExpert
@@ -70,9 +70,8 @@ def evaluate(
     """Metrics of every expert, every combiner and the oracle bound on the dataset ``data``."""
     files = ensemble_files(ensemble_paths)
     dataset = open_dataset(data)
-    first = Ensemble.load(files[0])
-    ensembles = [first] + [Ensemble.load(f, experts=first.experts) for f in files[1:]]
-    names = first.names
+    ensembles = load_ensembles(files)
+    names = ensembles[0].names
     for f, e in zip(files, ensembles, strict=True):
         if e.names != names:
             raise ConfigError(f"--ensemble {f}: experts {e.names} differ from {names}")
