@@ -64,3 +64,12 @@ def test_cli_uses_the_bundled_ensemble(capsys):
         "stacking",
     ]
     assert doc["trials_per_policy"] == 1 and len(doc["trials"]) == 10
+
+
+def test_wilson_interval():
+    from ecnn.trial import wilson
+
+    p, lo, hi = wilson(26, 30)
+    assert p == pytest.approx(26 / 30) and lo == pytest.approx(0.7032, abs=1e-3)
+    assert hi == pytest.approx(0.9469, abs=1e-3)
+    assert wilson(0, 10)[1] == pytest.approx(0.0, abs=1e-12)

@@ -127,7 +127,12 @@ def summarize(
         table[t["object"]][t["policy"]] += t["outcome"] == Outcome.SUCCESS.name.lower()
     per_object = settings.poses * settings.repeats
     totals = {p: sum(row[p] for row in table.values()) for p in policies}
+    n = per_object * len(objects)
     return {
+        "success_rate": {
+            p: dict(zip(("value", "low", "high"), wilson(k, n), strict=True))
+            for p, k in totals.items()
+        },
         "settings": settings.__dict__,
         "policies": policies,
         "trials_per_object": per_object,
@@ -157,4 +162,20 @@ def markdown(result: dict[str, Any]) -> str:
         f"**{v}/{total}**" if v == best_total else f"{v}/{total}" for v in result["totals"].values()
     ]
     lines.append("| total | " + " | ".join(cells) + " |")
+    rates = [result["success_rate"][p] for p in policies]
+    lines.append(
+        "| rate, 95 % CI | "
+        + " | ".join(f"{r['value']:.2f} [{r['low']:.2f}, {r['high']:.2f}]" for r in rates)
+        + " |"
+    )
     return "\n".join(lines)
+
+
+def wilson(successes: int, trials: int, z: float = 1.96) -> tuple[float, float, float]:
+    """Success rate and its Wilson score interval (95 % by default)."""
+    if trials == 0:
+        return float("nan"), float("nan"), float("nan")
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * np.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    return p, float(centre - half), float(centre + half)
