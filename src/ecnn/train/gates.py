@@ -210,9 +210,10 @@ def train_gate(config: GateTrainConfig) -> dict[str, Any]:
             **({"size": config.size} if config.kind in ("image", "grasp-image") else {}),
         )
     )
-    raw_train = collect(cache, experts, train_idx, None)
-    calibration = PlattCalibration.fit(raw_train.q, raw_train.y) if config.calibrate else None
-    train = collect(cache, experts, train_idx, gate, calibration)
+    train = collect(cache, experts, train_idx, gate)
+    calibration = PlattCalibration.fit(train.q, train.y) if config.calibrate else None
+    if calibration is not None:
+        train.q = calibration(train.q)
     val = collect(cache, experts, val_idx, gate, calibration)
     if gate is None:
         combiner: Gate | Stacking = Stacking.fit(train.q, train.y)
