@@ -168,13 +168,21 @@ def test_bad_images_raise_typed_errors(tmp_path):
     write_depth_tiff(f"{stem}d.tiff", np.full((10, 10), 0.5, np.float32))
     with pytest.raises(ImageError, match="RGB is"):
         CornellDataset(tmp_path)[0]
-    for bad in (np.nan, np.inf, 0.0):
+    for bad in (np.inf, -0.5):
         depth = np.full((24, 32), 0.5, np.float32)
         depth[3, 4] = bad
         write_depth_tiff(f"{stem}d.tiff", depth)
-        with pytest.raises(ImageError, match="NaN, inf or non-positive") as e:
+        with pytest.raises(ImageError, match="infinite or negative") as e:
             CornellDataset(tmp_path)[0]
         assert e.value.path == tmp_path / "pcd0100d.tiff"
+    write_depth_tiff(f"{stem}d.tiff", np.zeros((24, 32), np.float32))
+    with pytest.raises(ImageError, match="no valid pixel"):
+        CornellDataset(tmp_path)[0]
+    for hole in (np.nan, 0.0):  # a missing reading is kept for the experts to inpaint
+        depth = np.full((24, 32), 0.5, np.float32)
+        depth[3, 4] = hole
+        write_depth_tiff(f"{stem}d.tiff", depth)
+        assert not np.nan_to_num(CornellDataset(tmp_path)[0].depth)[3, 4] > 0
     write_depth_tiff(f"{stem}d.tiff", np.full((24, 32), 600.0, np.float32))
     with pytest.raises(ImageError, match="not metres"):
         CornellDataset(tmp_path)[0]

@@ -88,9 +88,9 @@ def test_missing_files_and_bad_depth_are_refused(views):
         ds[0]
     assert e.value.path.name == f"0_{OBJ}_perfect_depth.tiff"
     depth = np.full((1024, 1024), 1.5, np.float32)
-    depth[10, 10] = np.nan
+    depth[10, 10] = np.inf
     write_depth_tiff(views / OBJ / f"0_{OBJ}_perfect_depth.tiff", depth)
-    with pytest.raises(ImageError, match="NaN"):
+    with pytest.raises(ImageError, match="infinite"):
         ds[0]
     (views / OBJ / f"1_{OBJ}_mask.png").unlink()
     with pytest.raises(ImageError, match="not found") as e:

@@ -24,8 +24,9 @@ def check_images(
 ) -> None:
     """Raise :class:`ImageError` naming ``source`` unless the images fit together.
 
-    ``rgb`` must be ``(H, W, 3)`` uint8, ``depth`` ``(H, W)`` float32 metres, finite and > 0,
-    ``mask`` (optional) ``(H, W)``.
+    ``rgb`` must be ``(H, W, 3)`` uint8, ``depth`` ``(H, W)`` float32 metres, ``mask`` (optional)
+    ``(H, W)``. A depth pixel of 0 or NaN is "no reading" (as depth sensors report it; experts
+    inpaint it); infinite or negative depth, or an image without any reading, is refused.
     """
     if rgb.ndim != 3 or rgb.shape[2] != 3:
         raise ImageError(f"RGB must be HxWx3, got shape {rgb.shape}", source)
@@ -37,9 +38,11 @@ def check_images(
         raise ImageError(f"RGB is {rgb.shape[:2]} but depth is {depth.shape}", source)
     if mask is not None and mask.shape != depth.shape:
         raise ImageError(f"mask is {mask.shape} but depth is {depth.shape}", source)
-    bad = ~np.isfinite(depth) | (depth <= 0)
+    bad = np.isinf(depth) | (depth < 0)
     if bad.any():
-        raise ImageError(f"depth has {int(bad.sum())} NaN, inf or non-positive pixels", source)
+        raise ImageError(f"depth has {int(bad.sum())} infinite or negative pixels", source)
+    if depth.size and not (np.nan_to_num(depth) > 0).any():
+        raise ImageError("depth has no valid pixel (all 0 or NaN)", source)
 
 
 @dataclass
