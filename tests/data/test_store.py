@@ -84,8 +84,8 @@ def test_corrupt_scene_file_is_reported_not_hidden(tmp_path):
 
 def test_invalid_samples_are_refused_before_writing(tmp_path):
     bad = make_scene("s000")
-    bad.depth[0, 0] = np.nan
-    with SceneWriter(tmp_path) as w, pytest.raises(ImageError, match="NaN"):
+    bad.depth[0, 0] = -np.inf
+    with SceneWriter(tmp_path) as w, pytest.raises(ImageError, match="infinite"):
         w.write(bad)
     assert not list((tmp_path / "scenes").iterdir())
     s = Sample(rgb=np.zeros((4, 4, 3), np.uint8), depth=np.ones((4, 4), np.float32))
