@@ -180,7 +180,7 @@ class Ensemble:
         self.gate.eval()
         with torch.inference_mode():
             w = self.gate(gate_input(self.gate, observation, grasps), len(grasps))
-            y = combine(w.double(), torch.from_numpy(seen))
+            y = combine(w.double(), torch.from_numpy(seen), self.gate.mix)
         return EnsembleScore(y.numpy(), q, w.double().numpy())
 
     def score(self, observation: Sample, grasps: GraspBatch) -> EnsembleScore:

@@ -13,19 +13,25 @@ from ecnn.cli.common import add_command
 
 OPTIONAL = (
     "epochs", "seed", "batch_size", "lr", "patience", "val_fraction", "size", "label",
-    "threshold", "objects", "max_scenes", "init",
+    "threshold", "objects", "max_scenes", "init", "max_grasps", "loss",
 )  # fmt: skip
 """Arguments that default to TrainConfig's values when not given."""
 
 
+GATE_OPTIONAL = ("epochs", "seed", "lr", "patience", "objects", "weights", "size", "mix", "balance")
+
+
 def _given(args: argparse.Namespace) -> dict[str, Any]:
-    return {k: getattr(args, k) for k in OPTIONAL if getattr(args, k) is not None}
+    given = {k: getattr(args, k) for k in OPTIONAL if getattr(args, k) is not None}
+    if getattr(args, "roi", None) is not None:
+        given["roi"] = args.roi or None  # --roi 0: the centred crop
+    return given
 
 
 def _command(args: argparse.Namespace) -> str:
     parts = ["ecnn", "train", "expert", args.name, "--data", args.data, "--out", args.out]
     for key, value in _given(args).items():
-        parts += [f"--{key.replace('_', '-')}", str(value)]
+        parts += [f"--{key.replace('_', '-')}", str(0 if value is None else value)]
     if args.no_augment:
         parts.append("--no-augment")
     return shlex.join(parts)
@@ -82,7 +88,17 @@ def _gate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
 
     given = {
         k: getattr(args, k)
-        for k in ("epochs", "seed", "lr", "patience", "objects", "weights", "size")
+        for k in (
+            "epochs",
+            "seed",
+            "lr",
+            "patience",
+            "objects",
+            "weights",
+            "size",
+            "mix",
+            "balance",
+        )
         if getattr(args, k) is not None
     }
     config = GateTrainConfig(
@@ -123,7 +139,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--patience", type=int, help="stop after this many epochs without gain (5)")
     p.add_argument("--val-fraction", type=float, help="share of objects for validation (0.1)")
     p.add_argument("--size", type=int, help="network input size (default: the expert's)")
-    p.add_argument("--label", help="GQ-CNN label domain: analytic (default) or physics")
+    p.add_argument(
+        "--label",
+        help="label domain: analytic (dense analytic grasps), physics, or auto (default: analytic "
+        "where scenes have dense grasps, else the dataset's own labels)",
+    )
+    p.add_argument(
+        "--roi",
+        type=float,
+        help="generative experts: crop on the depth foreground so it spans this share of the "
+        "input (default 0.4; 0: centred crop)",
+    )
+    p.add_argument("--max-grasps", type=int, help="GQ-CNN: grasps per scene at most (128)")
+    p.add_argument("--loss", help="map (generative default), mse, smooth-l1 or cross-entropy")
     p.add_argument(
         "--threshold", type=float, help="analytic quality threshold (default 0.2, ROBUST_THRESHOLD)"
     )
@@ -155,3 +183,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lr", type=float, help="Adam learning rate (default 3e-3)")
     p.add_argument("--patience", type=int, help="early-stopping patience in epochs (default 6)")
     p.add_argument("--size", type=int, help="gate input size, 64-128 for grasp-image (64)")
+    p.add_argument(
+        "--mix",
+        choices=("linear", "logit"),
+        help="combine probabilities linearly (the paper's, default) or in logit space",
+    )
+    p.add_argument(
+        "--balance", type=float, help="weight of the load-balancing term (default 0.01; 0: off)"
+    )

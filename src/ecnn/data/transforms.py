@@ -7,7 +7,9 @@ rotation the extrinsics, so :meth:`~ecnn.camera.Camera.project` lands on the mov
 Grasps and rectangles whose centre leaves the image are dropped, and counted in
 ``meta["transforms"]`` with the map, so nothing disappears unrecorded.
 
-Crops are centred on the image or on the object mask. Centring on the labels (GG-CNN's Cornell
+Crops are centred on the image, on the object mask, or on the depth foreground (what stands
+above the support plane: :func:`foreground_window` also sizes the window so the objects fill a
+fixed share of it, whatever the camera). Centring on the labels (GG-CNN's Cornell
 training crop) exists for training only and must be asked for with ``training=True``: at test
 time it would leak the answer into the input.
 """
@@ -25,7 +27,9 @@ from ecnn.data.sample import SUCCESS, Sample
 from ecnn.errors import ConfigError
 from ecnn.grasp import GraspBatch
 
-CENTRES = ("image", "mask", "labels")
+CENTRES = ("image", "mask", "foreground", "labels")
+FOREGROUND_HEIGHT_M = 0.008
+"""A pixel this much nearer than the fitted support plane belongs to the foreground."""
 INPUT_SIZES = (300, 224)
 """Input sizes of the experts: 300 (GG-CNN, GG-CNN-RGB) and 224 (GR-ConvNet)."""
 
@@ -133,10 +137,65 @@ def warp(sample: Sample, matrix: np.ndarray, shape: tuple[int, int] | None = Non
     return _move_labels(sample, matrix, (h, w), images, {"op": "warp"})
 
 
+def foreground(depth: np.ndarray, height: float = FOREGROUND_HEIGHT_M) -> np.ndarray:
+    """Pixels (bool ``(H, W)``) more than ``height`` metres nearer than the support plane.
+
+    The plane ``z = a u + b v + c`` is fitted by least squares to the valid pixels (0 or NaN
+    are none) and refitted three times on those within 2 cm of it, so the objects on it do not
+    pull it; isolated pixels are removed by a 3x3 opening.
+    """
+    d = np.asarray(depth, dtype=np.float64)
+    h, w = d.shape
+    vv, uu = np.mgrid[0:h:2, 0:w:2]
+    z = d[0:h:2, 0:w:2]
+    ok = np.isfinite(z) & (z > 0)
+    if ok.sum() < 3:
+        return np.zeros((h, w), dtype=bool)
+    a = np.stack([uu[ok], vv[ok], np.ones(int(ok.sum()))], axis=1).astype(np.float64)
+    b, keep = z[ok], np.ones(int(ok.sum()), dtype=bool)
+    for _ in range(4):
+        coef = np.linalg.lstsq(a[keep], b[keep], rcond=None)[0]
+        residual = b - a @ coef
+        near = np.abs(residual) < 0.02
+        if near.sum() < 3 or (near == keep).all():
+            break
+        keep = near
+    rows, cols = np.mgrid[0:h, 0:w]
+    plane = coef[0] * cols + coef[1] * rows + coef[2]
+    with np.errstate(invalid="ignore"):
+        mask = (d > 0) & (d < plane - height)
+    mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    return mask.astype(bool)
+
+
+def foreground_window(
+    depth: np.ndarray, fraction: float = 0.4, min_side: int = 110
+) -> tuple[float, float, int]:
+    """Centre ``(u, v)`` and side of a square window in which the depth foreground spans about
+    ``fraction`` of the side (at least ``min_side``, at most the shorter image side).
+
+    The foreground's extent is the larger side of its 1st-99th percentile box; without any
+    foreground the window is the centred square of the shorter side.
+    """
+    if not 0 < fraction <= 1:
+        raise ConfigError(f"fraction must be in (0, 1], got {fraction!r}")
+    h, w = depth.shape
+    rows, cols = np.nonzero(foreground(depth))
+    if len(rows) < 10:
+        return (w - 1) / 2, (h - 1) / 2, min(h, w)
+    (r0, r1), (c0, c1) = np.percentile(rows, [1, 99]), np.percentile(cols, [1, 99])
+    extent = max(r1 - r0, c1 - c0) + 1
+    side = int(np.clip(round(extent / fraction), min(min_side, h, w), min(h, w)))
+    return (c0 + c1) / 2, (r0 + r1) / 2, side
+
+
 def _centre(sample: Sample, centre: str, training: bool) -> tuple[float, float]:
     h, w = sample.shape
     if centre == "image":
         return (w - 1) / 2, (h - 1) / 2
+    if centre == "foreground":
+        cu, cv, _ = foreground_window(sample.depth)
+        return cu, cv
     if centre == "mask":
         if sample.mask is None or not sample.mask.any():
             raise ConfigError(f"centre='mask': sample {sample.scene_id!r} has no object mask")
@@ -182,23 +241,31 @@ def crop(
     centre: str = "image",
     crop_size: int | None = None,
     training: bool = False,
+    roi: float | None = None,
 ) -> Sample:
     """A ``size`` x ``size`` network input: a square crop of ``crop_size`` resized to ``size``.
 
     ``crop_size`` defaults to ``size`` (no scaling) where the image is large enough, else to
-    the image's shorter side. ``centre`` is ``"image"``, ``"mask"`` or (with ``training=True``
-    only) ``"labels"``; the window is shifted inside the image where the centre is near a side.
+    the image's shorter side. ``centre`` is ``"image"``, ``"mask"``, ``"foreground"`` or (with
+    ``training=True`` only) ``"labels"``; the window is shifted inside the image where the
+    centre is near a side. ``roi`` (a fraction in (0, 1]) centres the window on the depth
+    foreground and sizes it so the foreground spans that share of it (:func:`foreground_window`).
     """
     h, w = sample.shape
-    side = min(size, h, w) if crop_size is None else crop_size
+    if roi is not None:
+        cu, cv, side = foreground_window(sample.depth, roi)
+    else:
+        side = min(size, h, w) if crop_size is None else crop_size
     if size <= 0 or not 0 < side <= min(h, w):
         raise ConfigError(f"crop: size {size}, crop_size {side} do not fit a {h}x{w} image")
-    cu, cv = _centre(sample, centre, training)
+    if roi is None:
+        cu, cv = _centre(sample, centre, training)
     left = int(np.clip(round(cu - (side - 1) / 2), 0, w - side))
     top = int(np.clip(round(cv - (side - 1) / 2), 0, h - side))
     scale = size / side
     images = _scale_images(sample, (left, top, side, side), (size, size))
-    record = {"op": "crop", "centre": centre, "left": left, "top": top, "crop_size": side}
+    where = "foreground" if roi is not None else centre
+    record = {"op": "crop", "centre": where, "left": left, "top": top, "crop_size": side}
     return _move_labels(sample, _box_matrix(left, top, scale, scale), (size, size), images, record)
 
 

@@ -7,6 +7,8 @@ from collections.abc import Callable
 import numpy as np
 from sklearn.metrics import balanced_accuracy_score, log_loss, roc_auc_score
 
+from ecnn.experts.calibration import expected_calibration_error
+
 THRESHOLD = 0.5
 
 
@@ -28,18 +30,6 @@ def roc_auc(q: np.ndarray, y: np.ndarray) -> float:
 def logloss(q: np.ndarray, y: np.ndarray) -> float:
     """Binary cross-entropy of the qualities as probabilities."""
     return float(log_loss(y, np.clip(q, 1e-6, 1 - 1e-6), labels=[0, 1]))
-
-
-def expected_calibration_error(q: np.ndarray, y: np.ndarray, bins: int = 10) -> float:
-    """ECE: bin-size-weighted gap between mean quality and success rate, 10 equal bins."""
-    edges = np.linspace(0, 1, bins + 1)
-    which = np.clip(np.digitize(q, edges[1:-1]), 0, bins - 1)
-    total = 0.0
-    for b in range(bins):
-        sel = which == b
-        if sel.any():
-            total += sel.mean() * abs(q[sel].mean() - (y[sel] == 1).mean())
-    return float(total)
 
 
 METRICS: dict[str, Callable[[np.ndarray, np.ndarray], float]] = {

@@ -25,6 +25,7 @@ from ecnn.data import transforms
 from ecnn.data.images import fill_holes
 from ecnn.data.sample import Sample
 from ecnn.errors import ConfigError, ImageError
+from ecnn.experts.calibration import Platt
 from ecnn.grasp import GraspBatch
 
 __all__ = [
@@ -164,7 +165,10 @@ class ImageAdapter:
     """Whole-image input: channel selection, centred square crop, resize, normalisation.
 
     ``size`` is the network input side; ``crop`` the side of the centred square taken from the
-    observation first (``None``: the shorter image side). The crop and resize are
+    observation first (``None``: the shorter image side). ``roi`` (a fraction in (0, 1]) instead
+    centres the square on the depth foreground and sizes it so the objects span that share of
+    the network input, whatever the camera's distance or resolution
+    (:func:`ecnn.data.transforms.foreground_window`). The crop and resize are
     :func:`ecnn.data.transforms.crop`'s; invalid depth is filled before them and the
     normalisation is computed on the crop. Context per observation: its :class:`ImageTransform`.
     """
@@ -173,16 +177,22 @@ class ImageAdapter:
     size: int = 300
     crop: int | None = None
     invalid_depth: str = "inpaint"
+    roi: float | None = None
 
     def __post_init__(self) -> None:
         if self.inputs not in CHANNELS:
             raise ConfigError(f"inputs must be one of {sorted(CHANNELS)}, got {self.inputs!r}")
+        if self.roi is not None and not 0 < self.roi <= 1:
+            raise ConfigError(f"roi must be a fraction in (0, 1], got {self.roi!r}")
         if self.invalid_depth not in INVALID_DEPTH:
             raise ConfigError(f"invalid_depth must be one of {INVALID_DEPTH}")
 
     def settings(self) -> dict[str, Any]:
         """The adapter's settings (they enter the expert's fingerprint)."""
-        return {"type": "image", **asdict(self)}
+        fields = asdict(self)
+        if self.roi is None:  # settings made before the option existed keep their fingerprint
+            del fields["roi"]
+        return {"type": "image", **fields}
 
     def image(self, observation: Sample) -> tuple[np.ndarray, ImageTransform]:
         """The ``(C, size, size)`` network image of one observation and its transform."""
@@ -194,11 +204,11 @@ class ImageAdapter:
                 f"image is {h}x{w}, too small for a {side}x{side} crop", observation.scene_id
             )
         depth = observation.depth
-        if self.inputs != "rgb":
+        if self.inputs != "rgb" or self.roi is not None:
             depth = fill_invalid_depth(depth, self.invalid_depth, observation.scene_id)
         rgb = observation.rgb if self.inputs != "depth" else np.zeros((h, w, 3), np.uint8)
         bare = Sample(rgb, depth, observation.scene_id)
-        view = transforms.crop(bare, size=self.size, centre="image", crop_size=side)
+        view = transforms.crop(bare, self.size, "image", side, roi=self.roi)
         step = view.meta["transforms"][-1]
         t = ImageTransform(step["left"], step["top"], step["crop_size"], self.size)
         return select_channels(view, self.inputs, self.invalid_depth), t
@@ -291,11 +301,17 @@ class GraspCropAdapter:
 
 @dataclass(frozen=True)
 class SoftmaxReadout:
-    """Classifier output: the softmax probability of class 1 (success) of ``(N, 2)`` logits."""
+    """Classifier output: the softmax probability of class 1 (success) of ``(N, 2)`` logits,
+    mapped by the expert's :class:`~ecnn.experts.calibration.Platt` ``calibration`` when set."""
+
+    calibration: tuple[float, float] | None = None
 
     def settings(self) -> dict[str, Any]:
         """The adapter's settings (they enter the expert's fingerprint)."""
-        return {"type": "softmax"}
+        return {
+            "type": "softmax",
+            **({"calibration": self.calibration} if self.calibration else {}),
+        }
 
     def __call__(
         self,
@@ -305,4 +321,6 @@ class SoftmaxReadout:
     ) -> list[np.ndarray]:
         """One quality array per observation, split by its grasp count."""
         p = torch.softmax(outputs[0].double(), dim=1)[:, 1].numpy()
+        if self.calibration is not None:
+            p = Platt(*self.calibration)(p)
         return np.split(p, np.cumsum(network_input.context)[:-1])

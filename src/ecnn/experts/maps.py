@@ -16,6 +16,8 @@ where ``q`` is the quality clipped to [0, 1], ``Δθ`` the angle difference mod 
 score is the largest ``s(p)``. So a good spot with the wrong angle or width scores low, and
 the score is in [0, 1]. A candidate width ``<= 0`` means "unknown" and drops the width factor.
 Candidates whose centre falls outside the network's view (e.g. beyond a centre crop) score 0.
+With ``calibration`` ``(a, b)`` (fitted when the expert was trained, stored in its card) the
+score is then mapped to a success probability by :class:`~ecnn.experts.calibration.Platt`.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import torch
 from skimage.feature import peak_local_max
 
 from ecnn.experts.adapters import ImageTransform, NetworkInput
+from ecnn.experts.calibration import Platt
 from ecnn.grasp import GraspBatch, angle_difference
 
 
@@ -71,10 +74,14 @@ class MapReadout:
     radius: int = 2
     min_distance: int = 20
     threshold: float = 0.2
+    calibration: tuple[float, float] | None = None
 
     def settings(self) -> dict[str, Any]:
         """The adapter's settings (they enter the expert's fingerprint)."""
-        return {"type": "map-readout", **asdict(self)}
+        fields = asdict(self)
+        if self.calibration is None:  # uncalibrated read-outs keep their earlier fingerprint
+            del fields["calibration"]
+        return {"type": "map-readout", **fields}
 
     def maps(
         self, outputs: tuple[torch.Tensor, ...], transforms: Sequence[ImageTransform]
@@ -111,8 +118,8 @@ class MapReadout:
         known = w > 0
         ratio = np.log(np.where(known, w, 1.0) / maps.width[rows, cols])
         score *= np.where(known, np.exp(-(ratio**2) / (2 * self.width_tolerance**2)), 1.0)
-        best = score.reshape(n, -1).max(axis=1)
-        return np.where(inside, np.clip(best, 0.0, 1.0), 0.0)
+        best = np.where(inside, np.clip(score.reshape(n, -1).max(axis=1), 0.0, 1.0), 0.0)
+        return best if self.calibration is None else Platt(*self.calibration)(best)
 
     def peaks(self, maps: GraspMaps, k: int) -> GraspBatch:
         """Up to ``k`` grasps at the quality map's local maxima, best first, in observation

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -208,26 +208,50 @@ def create(
 # --- the four experts ---------------------------------------------------------------------
 
 
-def _ggcnn(crop: int | None = None, invalid_depth: str = "inpaint") -> Expert:
+def _platt(calibration: Sequence[float] | None) -> tuple[float, float] | None:
+    return None if calibration is None else (float(calibration[0]), float(calibration[1]))
+
+
+def _generative(
+    name: str,
+    network: nn.Module,
+    inputs: str,
+    size: int,
+    crop: int | None,
+    invalid_depth: str,
+    roi: float | None,
+    calibration: Sequence[float] | None,
+    config: dict[str, Any],
+) -> Expert:
     return GenerativeExpert(
-        "ggcnn",
-        GGCNN(1),
-        ImageAdapter("depth", 300, crop, invalid_depth),
-        MapReadout(),
-        inputs="depth",
-        config={"arch": "ggcnn", "in_channels": 1},
+        name,
+        network,
+        ImageAdapter(inputs, size, crop, invalid_depth, roi),
+        MapReadout(calibration=_platt(calibration)),
+        inputs=inputs,
+        config=config,
     )
 
 
-def _ggcnn_rgb(crop: int | None = None) -> Expert:
-    return GenerativeExpert(
-        "ggcnn-rgb",
-        GGCNN(3),
-        ImageAdapter("rgb", 300, crop),
-        MapReadout(),
-        inputs="rgb",
-        config={"arch": "ggcnn", "in_channels": 3},
+def _ggcnn(
+    crop: int | None = None,
+    invalid_depth: str = "inpaint",
+    roi: float | None = None,
+    calibration: Sequence[float] | None = None,
+) -> Expert:
+    config = {"arch": "ggcnn", "in_channels": 1}
+    return _generative(
+        "ggcnn", GGCNN(1), "depth", 300, crop, invalid_depth, roi, calibration, config
     )
+
+
+def _ggcnn_rgb(
+    crop: int | None = None,
+    roi: float | None = None,
+    calibration: Sequence[float] | None = None,
+) -> Expert:
+    config = {"arch": "ggcnn", "in_channels": 3}
+    return _generative("ggcnn-rgb", GGCNN(3), "rgb", 300, crop, "inpaint", roi, calibration, config)
 
 
 def _grconvnet(
@@ -235,23 +259,20 @@ def _grconvnet(
     dropout: float = 0.0,
     crop: int | None = None,
     invalid_depth: str = "inpaint",
+    roi: float | None = None,
+    calibration: Sequence[float] | None = None,
 ) -> Expert:
-    return GenerativeExpert(
-        "grconvnet",
-        GRConvNet(4, channels, dropout),
-        ImageAdapter("rgbd", 224, crop, invalid_depth),
-        MapReadout(),
-        inputs="rgbd",
-        config={"arch": "grconvnet3", "in_channels": 4, "channels": channels, "dropout": dropout},
-    )
+    config = {"arch": "grconvnet3", "in_channels": 4, "channels": channels, "dropout": dropout}
+    net = GRConvNet(4, channels, dropout)
+    return _generative("grconvnet", net, "rgbd", 224, crop, invalid_depth, roi, calibration, config)
 
 
-def _gqcnn(crop: int = 96, **adapter: Any) -> Expert:
+def _gqcnn(crop: int = 96, calibration: Sequence[float] | None = None, **adapter: Any) -> Expert:
     return Expert(
         "gqcnn",
         GQCNN(crop),
         GraspCropAdapter(crop, **adapter),
-        SoftmaxReadout(),
+        SoftmaxReadout(_platt(calibration)),
         inputs="depth",
         config={"arch": "gqcnn-4.0-pj", "crop": crop},
         batch_size=256,

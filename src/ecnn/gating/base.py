@@ -1,4 +1,9 @@
-"""The gate: input-dependent softmax weights over the experts, and their combination."""
+"""The gate: input-dependent softmax weights over the experts, and their combination.
+
+Two mixes of the experts' (calibrated) probabilities ``p_i`` are offered: the paper's linear
+``y = sum_i g_i p_i`` and the logit-space ``y = sigmoid(sum_i g_i logit p_i)`` (a weighted
+geometric pooling of the odds: a confident expert is not averaged away by undecided ones).
+"""
 
 from __future__ import annotations
 
@@ -7,6 +12,9 @@ from typing import Any, ClassVar
 
 import torch
 from torch import nn
+
+MIXES = ("linear", "logit")
+EPS = 1e-4
 
 
 class Gate(nn.Module, ABC):
@@ -20,11 +28,13 @@ class Gate(nn.Module, ABC):
     kind: ClassVar[str]
     input_kind: ClassVar[str]
 
-    def __init__(self, n_experts: int):
+    def __init__(self, n_experts: int, mix: str = "linear"):
         super().__init__()
         if n_experts < 1:
             raise ValueError(f"a gate needs at least one expert, got n_experts={n_experts}")
-        self.n_experts = n_experts
+        if mix not in MIXES:
+            raise ValueError(f"mix must be one of {MIXES}, got {mix!r}")
+        self.n_experts, self.mix = n_experts, mix
 
     @abstractmethod
     def logits(self, x: torch.Tensor | None, n: int) -> torch.Tensor:
@@ -36,9 +46,14 @@ class Gate(nn.Module, ABC):
 
     def config(self) -> dict[str, Any]:
         """What :func:`ecnn.gating.create` needs to rebuild this gate."""
-        return {"kind": self.kind, "n_experts": self.n_experts}
+        return {"kind": self.kind, "n_experts": self.n_experts, "mix": self.mix}
 
 
-def combine(weights: torch.Tensor, qualities: torch.Tensor) -> torch.Tensor:
-    """The ensemble quality ``y = sum_i g_i * y_i`` for ``(N, n)`` weights and qualities."""
-    return (weights * qualities).sum(dim=-1)
+def combine(weights: torch.Tensor, qualities: torch.Tensor, mix: str = "linear") -> torch.Tensor:
+    """The ensemble quality of ``(N, n)`` weights and qualities: ``sum_i g_i * y_i``
+    (``linear``) or ``sigmoid(sum_i g_i * logit y_i)`` (``logit``)."""
+    if mix == "linear":
+        return (weights * qualities).sum(dim=-1)
+    if mix != "logit":
+        raise ValueError(f"mix must be one of {MIXES}, got {mix!r}")
+    return torch.sigmoid((weights * torch.logit(qualities, eps=EPS)).sum(dim=-1))

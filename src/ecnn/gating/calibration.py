@@ -7,18 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 from sklearn.linear_model import LogisticRegression
 
-EPS = 1e-4
+from ecnn.experts.calibration import Platt, logit, sigmoid
 
-
-def logit(q: np.ndarray) -> np.ndarray:
-    """``log(q / (1 - q))`` with q clipped away from 0 and 1."""
-    q = np.clip(np.asarray(q, dtype=np.float64), EPS, 1 - EPS)
-    return np.log(q / (1 - q))
-
-
-def sigmoid(z: np.ndarray) -> np.ndarray:
-    """The logistic function."""
-    return 1.0 / (1.0 + np.exp(-z))
+__all__ = ["PlattCalibration", "Stacking", "logit", "oracle_correct", "sigmoid"]
 
 
 def _check(q: np.ndarray, y: np.ndarray) -> None:
@@ -39,12 +30,8 @@ class PlattCalibration:
     def fit(cls, q: np.ndarray, y: np.ndarray) -> PlattCalibration:
         """Fit one (a, b) per expert column of ``q`` by logistic regression."""
         _check(q, y)
-        a, b = [], []
-        for i in range(q.shape[1]):
-            m = LogisticRegression(C=1e4).fit(logit(q[:, i])[:, None], y)
-            a.append(m.coef_[0, 0])
-            b.append(m.intercept_[0])
-        return cls(np.array(a), np.array(b))
+        fits = [Platt.fit(q[:, i], y) for i in range(q.shape[1])]
+        return cls(np.array([f.a for f in fits]), np.array([f.b for f in fits]))
 
     def __call__(self, q: np.ndarray) -> np.ndarray:
         """Calibrated qualities, same shape as ``q`` ``(N, n)``."""

@@ -12,15 +12,20 @@ from ecnn.gating.base import Gate
 IN_CHANNELS = 4  # depth, R, G, B
 
 
+def _block(c_in: int, c_out: int, kernel: int) -> list[nn.Module]:
+    conv = nn.Conv2d(c_in, c_out, kernel, stride=2, padding=kernel // 2, bias=False)
+    return [conv, nn.GroupNorm(min(4, c_out), c_out), nn.ReLU(inplace=True)]
+
+
 def _trunk(width: int) -> nn.Sequential:
-    """A small CNN: three strided convolutions and global average pooling."""
+    """A small CNN: the input normalised per channel (batch statistics, kept for inference),
+    four strided convolutions with group normalisation, and global average pooling."""
     return nn.Sequential(
-        nn.Conv2d(IN_CHANNELS, width, 5, stride=2, padding=2),
-        nn.ReLU(inplace=True),
-        nn.Conv2d(width, 2 * width, 3, stride=2, padding=1),
-        nn.ReLU(inplace=True),
-        nn.Conv2d(2 * width, 2 * width, 3, stride=2, padding=1),
-        nn.ReLU(inplace=True),
+        nn.BatchNorm2d(IN_CHANNELS),
+        *_block(IN_CHANNELS, width, 5),
+        *_block(width, 2 * width, 3),
+        *_block(2 * width, 2 * width, 3),
+        *_block(2 * width, 2 * width, 3),
         nn.AdaptiveAvgPool2d(1),
         nn.Flatten(),
     )
@@ -29,8 +34,15 @@ def _trunk(width: int) -> nn.Sequential:
 class _CNNGate(Gate):
     """A CNN trunk and a linear head; the head starts at zero, so training starts at averaging."""
 
-    def __init__(self, n_experts: int, size: int = 64, width: int = 16, dropout: float = 0.2):
-        super().__init__(n_experts)
+    def __init__(
+        self,
+        n_experts: int,
+        size: int = 64,
+        width: int = 16,
+        dropout: float = 0.2,
+        mix: str = "linear",
+    ):
+        super().__init__(n_experts, mix)
         self.size, self.width, self.dropout = size, width, dropout
         self.trunk = _trunk(width)
         self.head = nn.Sequential(nn.Dropout(dropout), nn.Linear(2 * width, n_experts))
@@ -63,10 +75,17 @@ class GraspImageGate(_CNNGate):
     kind = "grasp-image"
     input_kind = "crops"
 
-    def __init__(self, n_experts: int, size: int = 64, width: int = 16, dropout: float = 0.2):
+    def __init__(
+        self,
+        n_experts: int,
+        size: int = 64,
+        width: int = 16,
+        dropout: float = 0.2,
+        mix: str = "linear",
+    ):
         if not 64 <= size <= 128:
             raise ValueError(f"grasp-image gate crop size must be 64-128, got {size}")
-        super().__init__(n_experts, size, width, dropout)
+        super().__init__(n_experts, size, width, dropout, mix)
 
     def logits(self, x: torch.Tensor | None, n: int) -> torch.Tensor:
         if x is None or x.ndim != 4 or x.shape[0] != n:

@@ -24,8 +24,8 @@ class ConstantGate(Gate):
     kind = "constant"
     input_kind = "none"
 
-    def __init__(self, n_experts: int):
-        super().__init__(n_experts)
+    def __init__(self, n_experts: int, mix: str = "linear"):
+        super().__init__(n_experts, mix)
         self.weight = nn.Parameter(torch.zeros(n_experts))
 
     def logits(self, x: torch.Tensor | None, n: int) -> torch.Tensor:

@@ -36,12 +36,16 @@ class MapExample:
 
 
 class MapExamples:
-    """Images and GG-CNN target maps of the samples ``indices`` of ``dataset``.
+    """Images and target maps (:func:`~ecnn.train.targets.grasp_maps`) of the samples
+    ``indices`` of ``dataset``.
 
     ``inputs`` is ``depth``, ``rgb`` or ``rgbd``; the sample's centred square of side ``crop``
-    (default its shorter side, as :class:`~ecnn.experts.adapters.ImageAdapter`) is resized to
-    ``size``, then normalised. With
-    ``augment_views``, each epoch sees a random quarter turn and zoom (GG-CNN's augmentation).
+    (default its shorter side), or its foreground window when ``roi`` is set, is resized to
+    ``size`` and normalised, as :class:`~ecnn.experts.adapters.ImageAdapter` does. ``label``
+    picks the grasps drawn (:func:`grasp_labels`: ``analytic`` uses the dense analytic grasps
+    where a scene has them; None: the sample's own rectangles), successes as positives and
+    failures as explicit negatives. With ``augment_views``, each epoch sees a random quarter
+    turn and zoom (GG-CNN's augmentation; with ``roi``, a milder zoom of 0.8-1).
     """
 
     def __init__(
@@ -53,10 +57,13 @@ class MapExamples:
         seed: int = 0,
         augment_views: bool = True,
         crop: int | None = None,
+        roi: float | None = None,
+        label: str | None = None,
+        threshold: float = ROBUST_THRESHOLD,
     ):
         self.dataset, self.indices = dataset, list(indices)
         self.inputs, self.size, self.seed, self.augment_views = inputs, size, seed, augment_views
-        self.crop = crop
+        self.crop, self.roi, self.label, self.threshold = crop, roi, label, threshold
 
     def __len__(self) -> int:
         return len(self.indices)
@@ -66,14 +73,27 @@ class MapExamples:
         index = self.indices[position]
         sample = self.dataset[index]
         h, w = sample.shape
-        view = crop(sample, self.size, centre="image", crop_size=self.crop or min(h, w))
+        if self.label is not None:
+            grasps, y = grasp_labels(sample, self.label, self.threshold)
+            rect = grasps.rectangles()
+            sample = sample.replace(
+                positives=rect[y == 1],
+                negatives=rect[y == 0],
+                dense_grasps=None,
+                dense_quality=None,
+            )
+        if self.roi is not None:
+            sample = sample.replace(depth=fill_invalid_depth(sample.depth, "inpaint"))
+        side = self.crop or min(h, w)
+        view = crop(sample, self.size, centre="image", crop_size=side, roi=self.roi)
         if self.augment_views:
-            view = augment(view, np.random.default_rng([self.seed, epoch, index]))
-        positives, _ = rectangles_of(view)
+            zoom = (0.8, 1.0) if self.roi is not None else (0.5, 1.0)
+            view = augment(view, np.random.default_rng([self.seed, epoch, index]), zoom=zoom)
+        positives, negatives = rectangles_of(view)
         image = select_channels(view, self.inputs)
         return MapExample(
             image,
-            grasp_maps(positives, (self.size, self.size)),
+            grasp_maps(positives, (self.size, self.size), negatives),
             GraspBatch.from_rectangles(positives),
         )
 
@@ -91,7 +111,8 @@ class MapExamples:
 def grasp_labels(sample: Sample, label: str, threshold: float) -> tuple[GraspBatch, np.ndarray]:
     """A sample's grasps and 0/1 labels in the ``analytic`` or the ``physics`` label domain.
 
-    ``analytic``: ``grasp_info["analytic"] > threshold`` over all candidates; ``physics``: the
+    ``analytic``: the dense analytic grasps (``dense_quality > threshold``) where the scene has
+    them, else ``grasp_info["analytic"] > threshold`` over its candidates; ``physics``: the
     simulated outcomes (invalid trials left out), or the rectangles of a Cornell/Jacquard image.
     """
     if label == "physics":
@@ -99,6 +120,9 @@ def grasp_labels(sample: Sample, label: str, threshold: float) -> tuple[GraspBat
         return grasps, (labels == SUCCESS).astype(np.int64)
     if label != "analytic":
         raise ConfigError(f"--label: expected one of {LABELS}, got {label!r}")
+    if sample.dense_grasps is not None and len(sample.dense_grasps):
+        quality = np.asarray(sample.dense_quality, dtype=np.float64)
+        return sample.dense_grasps, (quality > threshold).astype(np.int64)
     if sample.grasps is None or "analytic" not in sample.grasp_info:
         raise DataError(f"scene {sample.scene_id!r} has no analytic grasp quality to learn from")
     analytic = np.asarray(sample.grasp_info["analytic"], dtype=np.float64)
@@ -108,7 +132,8 @@ def grasp_labels(sample: Sample, label: str, threshold: float) -> tuple[GraspBat
 class CropExamples:
     """GQ-CNN examples: one aligned depth crop, gripper depth and label per grasp, in memory.
 
-    Crops are taken once (unnormalised); :attr:`adapter` carries the training set's mean and
+    Crops are taken once (unnormalised, stored as float16) of at most ``max_grasps`` grasps per
+    scene (a seeded random subset); :attr:`adapter` carries the training set's mean and
     standard deviation, as the expert applies them. Augmentation turns a crop by 180 degrees
     or mirrors it across the grasp axis; both leave a parallel-jaw grasp unchanged.
     """
@@ -123,16 +148,22 @@ class CropExamples:
         seed: int = 0,
         augment_views: bool = True,
         adapter: GraspCropAdapter | None = None,
+        max_grasps: int | None = None,
     ):
         raw = GraspCropAdapter(crop=crop_size)
         crops, poses, labels = [], [], []
         for index in indices:
             sample = dataset[index]
             grasps, y = grasp_labels(sample, label, threshold)
+            if max_grasps is not None and len(grasps) > max_grasps:
+                keep = np.sort(
+                    np.random.default_rng([seed, index]).permutation(len(grasps))[:max_grasps]
+                )
+                grasps, y = grasps[keep], y[keep]
             if len(grasps) == 0:
                 continue
             depth = fill_invalid_depth(sample.depth, "inpaint", sample.scene_id)
-            crops.append(raw.crops(depth, grasps))
+            crops.append(raw.crops(depth, grasps).half())
             poses.append(torch.from_numpy(grasps.depth[:, None].astype(np.float32)))
             labels.append(torch.from_numpy(y))
         if not crops:
@@ -140,10 +171,11 @@ class CropExamples:
         self.crops, self.poses = torch.cat(crops), torch.cat(poses)
         self.labels = torch.cat(labels)
         self.seed, self.augment_views = seed, augment_views
+        sample_crops = self.crops[:: max(1, len(self.crops) // 4096)].float()
         self.adapter = adapter or GraspCropAdapter(
             crop=crop_size,
-            image_mean=float(self.crops.mean()),
-            image_std=float(self.crops.std().clamp_min(1e-6)),
+            image_mean=float(sample_crops.mean()),
+            image_std=float(sample_crops.std().clamp_min(1e-6)),
             pose_mean=float(self.poses.mean()),
             pose_std=float(self.poses.std().clamp_min(1e-6)) if len(self.poses) > 1 else 1.0,
         )
@@ -157,7 +189,7 @@ class CropExamples:
         """Normalised crops ``(B, 1, S, S)``, poses ``(B, 1)`` and labels ``(B,)``."""
         idx = torch.as_tensor(list(positions), dtype=torch.long)
         a = self.adapter
-        crops = (self.crops[idx] - a.image_mean) / a.image_std
+        crops = (self.crops[idx].float() - a.image_mean) / a.image_std
         if self.augment_views:
             for row, position in enumerate(positions):
                 flip = np.random.default_rng([self.seed, epoch, position]).integers(0, 3)

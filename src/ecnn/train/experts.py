@@ -30,9 +30,10 @@ from ecnn.data import open_dataset
 from ecnn.errors import ConfigError
 from ecnn.experts import registry
 from ecnn.experts.adapters import GraspCropAdapter, ImageAdapter
+from ecnn.experts.calibration import calibration_report
 from ecnn.sim.analytic import ROBUST_THRESHOLD
 from ecnn.train.checkpoint import load_checkpoint, save_checkpoint
-from ecnn.train.examples import CropExamples, MapExamples
+from ecnn.train.examples import CropExamples, MapExamples, grasp_labels
 from ecnn.train.scenes import select_scenes
 from ecnn.train.validate import classifier_metrics, map_hits
 
@@ -49,12 +50,21 @@ class TrainingSpec:
 
 
 SPECS = {
-    "ggcnn": TrainingSpec(300, "mse"),
-    "ggcnn-rgb": TrainingSpec(300, "mse"),
-    "grconvnet": TrainingSpec(224, "smooth-l1", {"dropout": 0.1}),
+    "ggcnn": TrainingSpec(300, "map"),
+    "ggcnn-rgb": TrainingSpec(300, "map"),
+    "grconvnet": TrainingSpec(224, "map", {"dropout": 0.1}),
     "gqcnn": TrainingSpec(96, "cross-entropy"),
 }
-"""Training settings by expert name (the networks and adapters come from the registry)."""
+"""Training settings by expert name (the networks and adapters come from the registry).
+
+The generative experts' ``map`` loss is a weighted MSE on the quality map (1 on every labelled
+pixel, success or explicit failure, :data:`~ecnn.train.targets.BACKGROUND_WEIGHT` elsewhere)
+plus the MSE of the angle and width maps where a success is drawn: the quality head stays the
+linear map GG-CNN's read-out expects, while failures and background no longer pull the angle
+and width heads towards 0. ``mse`` and ``smooth-l1`` (GG-CNN's and GR-ConvNet's own losses
+over all four maps) remain available through :data:`LOSSES`.
+"""
+LOSSES = ("map", "mse", "smooth-l1", "cross-entropy")
 
 
 @dataclass
@@ -72,8 +82,11 @@ class TrainConfig:
     patience: int = 5
     val_fraction: float = 0.1
     size: int | None = None
-    label: str = "analytic"
+    label: str = "auto"
     threshold: float = ROBUST_THRESHOLD
+    roi: float | None = 0.4
+    max_grasps: int | None = 128
+    loss: str | None = None
     objects: str | None = None
     max_scenes: int | None = None
     augment: bool = True
@@ -105,9 +118,18 @@ def _gather(values: list[Any], world: int) -> list[Any]:
 
 
 def _example_losses(loss: str, outputs: Any, target: torch.Tensor) -> torch.Tensor:
-    """Per-example loss ``(B,)``: sum over the four maps of the mean error, or cross-entropy."""
+    """Per-example loss ``(B,)`` (see :data:`SPECS`), or cross-entropy."""
     if loss == "cross-entropy":
         return F.cross_entropy(outputs, target, reduction="none")
+    if loss == "map":
+        weight, mask = target[:, 5:6], target[:, 4:5]
+        quality = (weight * (outputs[0] - target[:, 0:1]) ** 2).sum(dim=(1, 2, 3))
+        quality = quality / weight.sum(dim=(1, 2, 3)).clamp_min(1e-6)
+        shape = sum(
+            (mask * (out - target[:, i : i + 1]) ** 2).sum(dim=(1, 2, 3))
+            for i, out in enumerate(outputs[1:4], start=1)
+        )
+        return quality + shape / mask.sum(dim=(1, 2, 3)).clamp_min(1.0)
     error = F.mse_loss if loss == "mse" else F.smooth_l1_loss
     return sum(
         error(out, target[:, i : i + 1], reduction="none").mean(dim=(1, 2, 3))
@@ -125,7 +147,12 @@ class Trainer:
             raise ConfigError("--epochs and --batch-size must be at least 1")
         if Path(config.out).suffix != ".safetensors":
             raise ConfigError(f"--out: {config.out} must end in .safetensors")
+        if config.loss is not None and config.loss not in LOSSES:
+            raise ConfigError(f"--loss: expected one of {LOSSES}, got {config.loss!r}")
+        if config.roi is not None and not 0 < config.roi <= 1:
+            raise ConfigError(f"--roi: expected a fraction in (0, 1], got {config.roi!r}")
         self.config, self.spec = config, SPECS[config.expert]
+        self.loss = config.loss or self.spec.loss
         self.rank, self.world = _world()
         self.size = config.size or self.spec.size
         self.device = torch.device(config.device)
@@ -143,7 +170,10 @@ class Trainer:
             **self.spec.options,
             **(self.init.card.get("options", {}) if self.init else {}),
         }
+        self.options.pop("calibration", None)  # a new calibration is fitted for the new weights
         self.generative = self.spec.loss != "cross-entropy"
+        if self.generative and config.roi is not None:
+            self.options["roi"] = config.roi
         self.inputs = registry.spec(config.expert).inputs
         self._make_examples()
         torch.manual_seed(config.seed)
@@ -159,15 +189,18 @@ class Trainer:
 
     def _make_examples(self) -> None:
         c = self.config
+        self.label = self._label()
         if self.generative:
-            crop = self.options.get("crop")
+            crop, roi = self.options.get("crop"), self.options.get("roi")
+            label = None if self.label == "rectangles" else self.label
+            common = (self.inputs, self.size, c.seed)
             self.train_set = MapExamples(
-                self.dataset, self.train_idx, self.inputs, self.size, c.seed, c.augment, crop
+                self.dataset, self.train_idx, *common, c.augment, crop, roi, label, c.threshold
             )
             self.val_set = MapExamples(
-                self.dataset, self.val_idx, self.inputs, self.size, c.seed, False, crop
+                self.dataset, self.val_idx, *common, False, crop, roi, label, c.threshold
             )
-            self.adapter = ImageAdapter(self.inputs, self.size, crop).settings()
+            self.adapter = ImageAdapter(self.inputs, self.size, crop, roi=roi).settings()
             return
         stats = ("image_mean", "image_std", "pose_mean", "pose_std")
         given = (
@@ -175,29 +208,28 @@ class Trainer:
             if all(k in self.options for k in stats)
             else None
         )
+        label = "analytic" if self.label == "rectangles" else self.label
+        common = (c.threshold, self.size, c.seed)
         self.train_set = CropExamples(
-            self.dataset,
-            self.train_idx,
-            c.label,
-            c.threshold,
-            self.size,
-            c.seed,
-            c.augment,
-            adapter=given,
+            self.dataset, self.train_idx, label, *common, c.augment, given, c.max_grasps
         )
         self.val_set = CropExamples(
-            self.dataset,
-            self.val_idx,
-            c.label,
-            c.threshold,
-            self.size,
-            c.seed,
-            False,
-            adapter=self.train_set.adapter,
+            self.dataset, self.val_idx, label, *common, False, self.train_set.adapter, c.max_grasps
         )
         a = self.train_set.adapter
         self.options.update(crop=self.size, **{k: getattr(a, k) for k in stats})
         self.adapter = a.settings()
+
+    def _label(self) -> str:
+        """The label domain trained on: ``auto`` is ``analytic`` where the first training scene
+        has dense analytic grasps, else the dataset's own labels (``rectangles`` for generative
+        experts, ``physics`` for GQ-CNN)."""
+        if self.config.label != "auto":
+            return self.config.label
+        first = self.dataset[self.train_idx[0]]
+        if first.dense_grasps is not None and len(first.dense_grasps):
+            return "analytic"
+        return "rectangles" if self.generative else "physics"
 
     def _forward(self, batch: tuple[torch.Tensor, ...]) -> tuple[Any, torch.Tensor]:
         *inputs, target = (t.to(self.device) for t in batch)
@@ -230,7 +262,7 @@ class Trainer:
         for positions in bar:
             mine = positions[self.rank :: self.world].tolist()
             outputs, target = self._forward(self.train_set.batch(mine, epoch))
-            total = _example_losses(self.spec.loss, outputs, target).sum()
+            total = _example_losses(self.loss, outputs, target).sum()
             self.optimizer.zero_grad(set_to_none=True)
             (total * self.world / len(positions)).backward()
             self.optimizer.step()
@@ -323,8 +355,32 @@ class Trainer:
                 dist.barrier()
         return self._finish(state)
 
+    @torch.no_grad()
+    def _calibrate(self) -> dict[str, Any]:
+        """Fit the output calibration on the physics-labelled grasps of the validation scenes
+        (the expert's own source domain) and put it into the options the card records."""
+        self.expert.to(self.device)
+        scores, labels, groups = [], [], []
+        for index in self.val_idx:
+            sample = self.dataset[index]
+            grasps, y = grasp_labels(sample, "physics", self.config.threshold)
+            if len(grasps):
+                scores.append(self.expert.score(sample, grasps))
+                labels.append(y)
+                groups += [sample.object_id or sample.scene_id] * len(y)
+        y = np.concatenate(labels) if labels else np.zeros(0, int)
+        if len(np.unique(y)) < 2:
+            return {"fitted": False, "reason": "validation scenes lack successes or failures"}
+        platt, report = calibration_report(np.concatenate(scores), y, np.array(groups))
+        self.options["calibration"] = [platt.a, platt.b]
+        return {"fitted": True, "kind": "platt", "a": platt.a, "b": platt.b,
+                "fitted_on": "physics labels of the validation scenes", **report}  # fmt: skip
+
     def _finish(self, state: dict[str, Any]) -> dict[str, Any]:
         c = self.config
+        if self.best_state is not None:
+            self.net.load_state_dict(self.best_state)
+        calibration = self._calibrate() if self.rank == 0 else None
         card = {
             "expert": c.expert,
             "command": c.command,
@@ -334,7 +390,7 @@ class Trainer:
                 "format": self.dataset.format,
                 "train_scenes": len(self.train_idx),
                 "validation_scenes": len(self.val_idx),
-                "label": c.label if not self.generative else "rectangles",
+                "label": self.label,
                 "threshold": c.threshold,
                 "objects": c.objects,
                 "max_scenes": c.max_scenes,
@@ -342,6 +398,7 @@ class Trainer:
             "object_ids": self.object_ids,
             "epochs": {"run": state["epoch"], "best": state["best_epoch"], "max": c.epochs},
             "validation": state["best"],
+            "calibration": calibration,
             "history": state["history"],
             "hyperparameters": {
                 "batch_size": c.batch_size,
@@ -349,8 +406,9 @@ class Trainer:
                 "patience": c.patience,
                 "size": self.size,
                 "augment": c.augment,
-                "loss": self.spec.loss,
+                "loss": self.loss,
                 "optimizer": "adam",
+                "max_grasps": c.max_grasps,
             },
             "adapter": self.adapter,
             "options": self.options,
@@ -358,8 +416,6 @@ class Trainer:
             "world_size": self.world,
             "torch": torch.__version__,
         }
-        if self.best_state is not None:
-            self.net.load_state_dict(self.best_state)
         if self.rank == 0:
             card = registry.save_weights(self.expert, c.out, card).card
         if self.world > 1:

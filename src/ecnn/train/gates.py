@@ -1,4 +1,12 @@
-"""Gate training: binary cross-entropy of ``sum_i g_i y_i`` on labelled grasps, experts frozen.
+"""Gate training: binary cross-entropy of the mixed expert qualities on labelled grasps,
+experts frozen.
+
+The CNN gates train with Adam under a cosine learning-rate schedule, with an optional
+load-balancing term ``balance * (n * sum_i mean(g_i)^2 - 1)`` (0 when the batch's mean weight is
+uniform; the mixture-of-experts literature's remedy for a gate that collapses onto one expert);
+the constant gate (n numbers) is fitted to convergence by L-BFGS on all training grasps. Each
+epoch logs how the validation weight spreads over the experts (mean weight, the share of
+grasps each expert leads, mean entropy).
 
 Expert opinions come only from the :class:`~ecnn.cache.ExpertCache`; the gate's own inputs (the
 image, or a crop per grasp) are computed once from the scenes. The gate-train objects must be
@@ -52,6 +60,8 @@ class GateTrainConfig:
     patience: int = 6
     val_fraction: float = 0.2
     size: int = 64
+    mix: str = "linear"
+    balance: float = 0.01
     command: str = ""
 
 
@@ -127,31 +137,93 @@ def collect(
     )
 
 
-def _loss(gate: Gate, data: GateData, rows: np.ndarray) -> torch.Tensor:
-    w = gate(data.inputs(rows), len(rows))
-    p = combine(w, torch.from_numpy(data.q[rows]).float()).clamp(1e-4, 1 - 1e-4)
-    return torch.nn.functional.binary_cross_entropy(p, torch.from_numpy(data.y[rows]).float())
+def _weights(gate: Gate, data: GateData, rows: np.ndarray) -> torch.Tensor:
+    return gate(data.inputs(rows), len(rows))
 
 
-def _predict(gate: Gate, data: GateData) -> np.ndarray:
+def _loss(gate: Gate, data: GateData, rows: np.ndarray, balance: float = 0.0) -> torch.Tensor:
+    w = _weights(gate, data, rows)
+    p = combine(w, torch.from_numpy(data.q[rows]).float(), gate.mix).clamp(1e-4, 1 - 1e-4)
+    loss = torch.nn.functional.binary_cross_entropy(p, torch.from_numpy(data.y[rows]).float())
+    if balance:
+        loss = loss + balance * (gate.n_experts * (w.mean(dim=0) ** 2).sum() - 1.0)
+    return loss
+
+
+def _chunks(n: int) -> list[np.ndarray]:
+    return np.array_split(np.arange(n), max(1, n // 1024))
+
+
+def _predict(gate: Gate, data: GateData) -> tuple[np.ndarray, np.ndarray]:
+    """Combined qualities ``(N,)`` and gate weights ``(N, n)`` of every grasp of ``data``."""
     gate.eval()
-    out = []
+    ys, ws = [], []
     with torch.inference_mode():
-        for rows in np.array_split(np.arange(len(data.y)), max(1, len(data.y) // 1024)):
-            w = gate(data.inputs(rows), len(rows))
-            out.append(combine(w, torch.from_numpy(data.q[rows]).float()))
-    return torch.cat(out).double().numpy()
+        for rows in _chunks(len(data.y)):
+            w = _weights(gate, data, rows)
+            ys.append(combine(w, torch.from_numpy(data.q[rows]).float(), gate.mix))
+            ws.append(w)
+    return torch.cat(ys).double().numpy(), torch.cat(ws).double().numpy()
+
+
+def weight_spread(weights: np.ndarray) -> dict[str, Any]:
+    """How gate weights ``(N, n)`` spread: mean per expert, share of grasps each expert leads,
+    mean entropy (nats; ln n is uniform)."""
+    w = np.asarray(weights, dtype=np.float64)
+    top = np.bincount(w.argmax(axis=1), minlength=w.shape[1]) / max(len(w), 1)
+    entropy = -(w * np.log(np.clip(w, 1e-12, 1))).sum(axis=1)
+    return {
+        "mean_weight": w.mean(axis=0).tolist(),
+        "top_share": top.tolist(),
+        "entropy": float(entropy.mean()),
+    }
+
+
+def _epoch_record(gate: Gate, val: GateData, epoch: int, train_loss: float) -> dict[str, Any]:
+    predicted, w = _predict(gate, val)
+    with torch.inference_mode():
+        val_loss = float(np.mean([_loss(gate, val, r).item() for r in _chunks(len(val.y))]))
+    return {
+        "epoch": epoch,
+        "train_loss": train_loss,
+        "val_loss": val_loss,
+        "val_accuracy": accuracy(predicted, val.y),
+        **weight_spread(w),
+    }
+
+
+def _fit_lbfgs(gate: Gate, train: GateData, val: GateData) -> list[dict[str, Any]]:
+    """Full-batch L-BFGS to convergence (for gates with a few parameters)."""
+    opt = torch.optim.LBFGS(
+        gate.parameters(), lr=1.0, max_iter=500, tolerance_grad=1e-9, line_search_fn="strong_wolfe"
+    )
+    rows = np.arange(len(train.y))
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        loss = _loss(gate, train, rows)
+        loss.backward()
+        return loss
+
+    gate.train()
+    opt.step(closure)
+    with torch.no_grad():
+        loss = float(_loss(gate, train, rows))
+    return [_epoch_record(gate, val, 0, loss)]
 
 
 def fit_gate(
     gate: Gate, train: GateData, val: GateData, config: GateTrainConfig
-) -> list[dict[str, float]]:
-    """Adam on the training grasps, early stopping on validation loss; the best state is kept."""
-    history: list[dict[str, float]] = []
+) -> list[dict[str, Any]]:
+    """Fit ``gate`` (see the module docstring); the state of best validation loss is kept."""
     if not any(p.requires_grad for p in gate.parameters()):
-        return history
+        return []
+    if gate.input_kind == "none":
+        return _fit_lbfgs(gate, train, val)
+    history: list[dict[str, Any]] = []
     gen = torch.Generator().manual_seed(config.seed)
-    opt = torch.optim.Adam(gate.parameters(), lr=config.lr)
+    opt = torch.optim.Adam(gate.parameters(), lr=config.lr, weight_decay=1e-4)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(config.epochs, 1))
     best, best_state, waited = float("inf"), None, 0
     for epoch in tqdm(range(config.epochs), desc=f"train {gate.kind} gate", disable=None):
         gate.train()
@@ -159,23 +231,17 @@ def fit_gate(
         losses = []
         for start in range(0, len(order), config.batch_size):
             opt.zero_grad()
-            loss = _loss(gate, train, order[start : start + config.batch_size])
+            loss = _loss(gate, train, order[start : start + config.batch_size], config.balance)
             loss.backward()
             opt.step()
             losses.append(loss.item())
-        gate.eval()
-        with torch.inference_mode():
-            val_loss = float(
-                np.mean(
-                    [
-                        _loss(gate, val, r).item()
-                        for r in np.array_split(np.arange(len(val.y)), max(1, len(val.y) // 1024))
-                    ]
-                )
-            )
-        history.append({"epoch": epoch, "train_loss": float(np.mean(losses)), "val_loss": val_loss})
-        if val_loss < best - 1e-5:
-            best, waited = val_loss, 0
+        schedule.step()
+        record = _epoch_record(gate, val, epoch, float(np.mean(losses)))
+        record["lr"] = schedule.get_last_lr()[0]
+        history.append(record)
+        log.info("gate epoch %d: %s", epoch, record)
+        if record["val_loss"] < best - 1e-5:
+            best, waited = record["val_loss"], 0
             best_state = {k: v.detach().clone() for k, v in gate.state_dict().items()}
         else:
             waited += 1
@@ -208,6 +274,7 @@ def train_gate(config: GateTrainConfig) -> dict[str, Any]:
             config.kind,
             len(experts),
             **({"size": config.size} if config.kind in ("image", "grasp-image") else {}),
+            **({"mix": config.mix} if config.kind != "average" else {}),
         )
     )
     train = collect(cache, experts, train_idx, gate)
@@ -215,13 +282,15 @@ def train_gate(config: GateTrainConfig) -> dict[str, Any]:
     if calibration is not None:
         train.q = calibration(train.q)
     val = collect(cache, experts, val_idx, gate, calibration)
+    spread = None
     if gate is None:
         combiner: Gate | Stacking = Stacking.fit(train.q, train.y)
-        history: list[dict[str, float]] = []
+        history: list[dict[str, Any]] = []
         predicted = combiner(val.q)
     else:
         history = fit_gate(gate, train, val, config)
-        combiner, predicted = gate, _predict(gate, val)
+        predicted, w = _predict(gate, val)
+        combiner, spread = gate, weight_spread(w)
     ensemble = Ensemble(experts, combiner, calibration)
     card = {
         "kind": ensemble.kind,
@@ -231,7 +300,11 @@ def train_gate(config: GateTrainConfig) -> dict[str, Any]:
         "objects": objects,
         "config": asdict(config),
         "grasps": {"train": len(train.y), "validation": len(val.y)},
-        "validation": {"accuracy": accuracy(predicted, val.y), "epochs": len(history)},
+        "validation": {
+            "accuracy": accuracy(predicted, val.y),
+            "epochs": len(history),
+            "weights": spread,
+        },
         "history": history,
     }
     ensemble.save(config.out, extra={"training": card})

@@ -1,0 +1,73 @@
+"""Gates must learn to use their input: a synthetic task no input-blind combiner can solve."""
+
+import numpy as np
+import torch
+
+from ecnn.evaluate.metrics import accuracy
+from ecnn.gating import create
+from ecnn.train.gates import GateData, GateTrainConfig, _predict, fit_gate, weight_spread
+
+
+def split_task(n: int, seed: int) -> tuple[GateData, np.ndarray]:
+    """Expert A is right on crops with a horizontal bar, expert B on crops with a vertical bar;
+    each alone is right on about half of the grasps, and averaging them is a coin toss."""
+    rng = np.random.default_rng(seed)
+    kind = rng.integers(0, 2, n)
+    y = rng.integers(0, 2, n)
+    x = rng.normal(0.0, 0.3, (n, 4, 64, 64)).astype(np.float32)
+    x[kind == 0, :, 28:36, :] += 1.0
+    x[kind == 1, :, :, 28:36] += 1.0
+    confident = np.where(y == 1, 0.9, 0.1)
+    q = np.stack(
+        [
+            np.where(kind == 0, confident, 1 - confident),
+            np.where(kind == 1, confident, 1 - confident),
+        ],
+        axis=1,
+    )
+    data = GateData(q, y, np.arange(n), torch.from_numpy(x), np.arange(n))
+    return data, kind
+
+
+def test_grasp_image_gate_learns_the_split():
+    torch.manual_seed(0)
+    train, _ = split_task(800, 0)
+    val, kind = split_task(300, 1)
+    for e in range(2):  # each expert alone and the average are near chance
+        assert 0.4 < accuracy(val.q[:, e], val.y) < 0.6
+    assert 0.4 < accuracy(val.q.mean(axis=1), val.y) < 0.6
+    gate = create("grasp-image", 2)
+    config = GateTrainConfig("grasp-image", "", "", "", epochs=6, lr=3e-3, batch_size=64)
+    history = fit_gate(gate, train, val, config)
+    predicted, w = _predict(gate, val)
+    assert accuracy(predicted, val.y) >= 0.95
+    assert history[-1]["val_loss"] < history[0]["val_loss"]
+    # the gate routes each kind of crop to its own expert
+    assert w[kind == 0, 0].mean() > 0.8 and w[kind == 1, 1].mean() > 0.8
+    spread = weight_spread(w)
+    assert all(0.35 < s < 0.65 for s in spread["top_share"])
+
+
+def test_constant_gate_fits_to_convergence():
+    rng = np.random.default_rng(0)
+    n = 2000
+    y = rng.integers(0, 2, n)
+    good = np.clip(np.where(y == 1, 0.8, 0.2) + rng.normal(0, 0.1, n), 0.01, 0.99)
+    noise = rng.uniform(0.01, 0.99, n)
+    data = GateData(np.stack([noise, good], 1), y, np.arange(n), None, np.zeros(n, int))
+    gate = create("constant", 2)
+    history = fit_gate(gate, data, data, GateTrainConfig("constant", "", "", ""))
+    w = torch.softmax(gate.weight.detach(), 0).numpy()
+    assert w[1] > 0.9  # the informative expert takes the weight
+    # converged: a further L-BFGS run does not lower the loss
+    again = fit_gate(gate, data, data, GateTrainConfig("constant", "", "", ""))
+    assert again[0]["train_loss"] >= history[0]["train_loss"] - 1e-6
+
+
+def test_logit_mix_keeps_a_confident_expert():
+    from ecnn.gating.base import combine
+
+    w = torch.tensor([[0.5, 0.5]])
+    q = torch.tensor([[0.99, 0.5]])
+    assert combine(w, q, "linear").item() < combine(w, q, "logit").item()
+    assert abs(combine(w, torch.tensor([[0.7, 0.7]]), "logit").item() - 0.7) < 1e-5
