@@ -8,7 +8,16 @@ import numpy as np
 import pytest
 
 from ecnn.camera import Camera
-from ecnn.data.transforms import augment, crop, resize, rotation_zoom_matrix, warp
+from ecnn.data.sample import Sample
+from ecnn.data.transforms import (
+    augment,
+    crop,
+    foreground,
+    foreground_window,
+    resize,
+    rotation_zoom_matrix,
+    warp,
+)
 from ecnn.errors import ConfigError
 from ecnn.grasp import GraspBatch
 
@@ -125,3 +134,33 @@ def test_augment_is_seeded_and_keeps_labels_consistent():
             assert abs(t.depth[round(v), round(u)] - (0.50 + 0.01 * k)) < 2e-3
     with pytest.raises(ConfigError):
         augment(s, np.random.default_rng(0), rotation="half")
+
+
+def _table_with_box(h: int = 240, w: int = 320) -> np.ndarray:
+    """A slightly tilted table at about 0.6 m with a 5 cm tall 40 x 30 px box at (200, 90)."""
+    rows, cols = np.mgrid[0:h, 0:w]
+    depth = (0.6 + 0.0002 * cols + 0.0001 * rows).astype(np.float32)
+    depth[75:105, 180:220] -= 0.05
+    return depth
+
+
+def test_foreground_window_frames_what_stands_on_the_table():
+    depth = _table_with_box()
+    mask = foreground(depth)
+    assert mask[80:100, 185:215].all() and mask.sum() < 40 * 30 * 1.05
+    cu, cv, side = foreground_window(depth, fraction=0.4, min_side=64)
+    assert abs(cu - 199.5) < 2 and abs(cv - 89.5) < 2
+    assert abs(side - 40 / 0.4) <= 3
+    depth[0:10, 0:10] = 0.0  # holes are no readings, not foreground
+    assert not foreground(depth)[0:10, 0:10].any()
+    flat = np.full((50, 60), 0.7, np.float32)
+    assert foreground_window(flat) == (29.5, 24.5, 50)  # nothing on the table: centred square
+
+
+def test_roi_crop_magnifies_the_object():
+    depth = _table_with_box()
+    sample = Sample(np.zeros((240, 320, 3), np.uint8), depth, "s")
+    view = crop(sample, 300, roi=0.4)
+    assert view.meta["transforms"][-1]["centre"] == "foreground"
+    cols = np.nonzero(foreground(view.depth))[1]
+    assert cols.max() - cols.min() + 1 >= 0.35 * 300  # the 40 px box spans ~40 % of the input

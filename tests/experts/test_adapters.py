@@ -208,3 +208,17 @@ def test_rotated_crops_of_several_channels():
     assert float(out[0, 0, 0, 1] - out[0, 0, 0, 0]) == pytest.approx(2.0, abs=1e-4)
     assert float(out[1, 1, 0, 1] - out[1, 1, 0, 0]) == pytest.approx(2.0, abs=1e-4)
     assert float(out[1, 0, 1, 0] - out[1, 0, 0, 0]) == pytest.approx(-2.0, abs=1e-4)
+
+
+def test_roi_adapter_frames_the_object_and_maps_back():
+    sample = make_scene(size=240)  # a 10 x 20 px box: tiny in a 300 px input without the ROI
+    plain = ImageAdapter("depth", 300).image(sample)[1]
+    image, t = ImageAdapter("depth", 300, roi=0.4).image(sample)
+    assert t.scale > 2 * plain.scale
+    x, y = t.to_network(np.array([29.5]), np.array([29.5]))  # the box centre, near a corner:
+    assert 0 <= x[0] < 300 and 0 <= y[0] < 300  # the window is shifted inside the image
+    u, v = t.to_observation(x, y)
+    assert np.allclose([u[0], v[0]], [29.5, 29.5])
+    assert (image[0] < image[0].mean()).sum() > 10 * 20 * t.scale**2 * 0.9
+    with pytest.raises(ConfigError, match="roi"):
+        ImageAdapter("depth", 300, roi=1.5)

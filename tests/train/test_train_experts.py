@@ -17,7 +17,7 @@ from ecnn.grasp import GraspBatch
 from ecnn.train.checkpoint import load_checkpoint, save_checkpoint
 from ecnn.train.examples import MapExamples
 from ecnn.train.scenes import select_scenes
-from ecnn.train.targets import WIDTH_SCALE, grasp_maps
+from ecnn.train.targets import BACKGROUND_WEIGHT, WIDTH_SCALE, grasp_maps
 from ecnn.train.validate import auc, best_grasp, classifier_metrics
 
 from conftest import make_scene, sha256
@@ -57,7 +57,8 @@ def test_grasp_maps_draw_the_centre_third():
     d = grasp_maps(diagonal.rectangles(), (48, 64))
     assert d[1, 20, 30] == pytest.approx(0, abs=1e-6) and d[2, 20, 30] == pytest.approx(1)
     assert d[3, 20, 30] == 1.0  # clipped at 150 px
-    assert not grasp_maps(np.zeros((0, 4, 2)), (8, 8)).any()
+    empty = grasp_maps(np.zeros((0, 4, 2)), (8, 8))
+    assert not empty[:5].any() and np.allclose(empty[5], BACKGROUND_WEIGHT)
 
 
 def test_best_grasp_reads_the_peak():
