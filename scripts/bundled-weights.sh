@@ -1,49 +1,64 @@
 #!/usr/bin/env bash
-# Makes the bundled expert weights (src/ecnn/weights/<expert>-sim-v1.*) from simulator data of
-# expert-train objects only (random_urdfs 000-599). Every step resumes where it stopped: rerun
-# this script after an interruption. Two training lanes run side by side, one core each.
+# Makes the bundled expert weights (src/ecnn/weights/<expert>-sim-v2.*). Each expert learns on
+# its own source domain, as published networks do, from simulator scenes of expert-train objects
+# (random_urdfs 000-599; gate-train 600-749, test 750-899 and the hold-out 900-999 are never
+# used):
+#   gqcnn      Dex-Net-like: clean depth, dense analytic labels only,        objects 400-599
+#   ggcnn      dense analytic grasp maps from clean depth,                     objects 000-199
+#   ggcnn-rgb  RGB under strong lighting/texture randomisation, analytic maps, objects 200-399
+#   grconvnet  from the published Cornell weights, RGB-D through the realsense sensor model,
+#              analytic maps,                                                  objects 000-399
+# Each model card records its source, per-epoch validation and the output calibration fitted on
+# the physics labels (floating hand) of its own validation objects.
+#
+# Every step resumes where it stopped (scene folders and training checkpoints): run it again
+# after an interruption, in this session or a later one. Two lanes train side by side, one core
+# each; progress bars and logs go to runs/logs/. DEVICE=cuda trains on a GPU when there is one.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-BIN=.venv/bin
-DATA=runs/data
+BIN=${BIN:-.venv/bin}
+DATA=runs/data/sim-v2
 W=src/ecnn/weights
-EPOCHS=${EPOCHS:-10}
+TAG=sim-v2
+SCENES=${SCENES:-200}
+DEVICE=${DEVICE:-cpu}
 mkdir -p "$DATA" "$W" runs/logs
 export OMP_NUM_THREADS=1
 
-$BIN/ecnn sim generate --out $DATA/expert-physics --objects expert-train-physics \
-  --scenes 500 --grasps-per-scene 16 --workers 2 --seed 1 --json > $DATA/expert-physics.json
-$BIN/ecnn sim generate --out $DATA/expert-analytic --objects expert-train-analytic \
-  --scenes 200 --grasps-per-scene 32 --workers 2 --seed 2 --json > $DATA/expert-analytic.json
-[ -f runs/grconvnet-cornell.safetensors ] || $BIN/ecnn weights import grconvnet \
+generate() {  # generate NAME OBJECTS SEED ARGS...: dense analytic + physics-labelled scenes
+  local name=$1 objects=$2 seed=$3
+  shift 3
+  "$BIN/ecnn" sim generate --out "$DATA/$name" --objects "$objects" --scenes "$SCENES" \
+    --grasps-per-scene 16 --dense 512 --workers 2 --seed "$seed" --json "$@" \
+    > "$DATA/$name.json"
+}
+
+generate gqcnn-source random:400-599 11 --sensor clean
+generate ggcnn-source random:0-199 12 --sensor clean
+generate ggcnn-rgb-source random:200-399 13 --sensor clean --appearance strong
+generate grconvnet-source random:0-399 14 --sensor realsense
+[ -f runs/grconvnet-cornell.safetensors ] || "$BIN/ecnn" weights import grconvnet \
   ../shared/data/weights/grconvnet3-cornell-rgbd-ch16/epoch_20_iou_0.97 \
   --out runs/grconvnet-cornell.safetensors
 
-train() {  # train NAME OUT ARGS...: resume when a checkpoint exists
-  local name=$1 out=$2
-  shift 2
+train() {  # train NAME ARGS...: resume when a checkpoint exists
+  local name=$1 out=$W/$1-$TAG.safetensors
+  shift
   local resume=()
   [ -f "${out%.safetensors}.ckpt" ] && resume=(--resume)
-  $BIN/ecnn train expert "$name" --out "$out" --seed 0 "$@" "${resume[@]}" --json \
-    > "runs/logs/$(basename "${out%.safetensors}").json" 2> "runs/logs/$(basename "${out%.safetensors}").log"
+  "$BIN/ecnn" train expert "$name" --data "$DATA/$name-source" --out "$out" --seed 0 \
+    --label analytic --device "$DEVICE" "$@" "${resume[@]}" --json \
+    > "runs/logs/$name-$TAG.json" 2> "runs/logs/$name-$TAG.log"
 }
 
 lane_depth() {
-  train ggcnn $W/ggcnn-sim-v1.safetensors --data $DATA/expert-physics \
-    --objects expert-train-physics --epochs "$EPOCHS"
-  train gqcnn runs/gqcnn-analytic.safetensors --data $DATA/expert-analytic \
-    --objects expert-train-analytic --label analytic --epochs "$EPOCHS"
-  train gqcnn $W/gqcnn-sim-v1.safetensors --data $DATA/expert-physics \
-    --objects expert-train-physics --label physics --max-scenes 100 \
-    --init runs/gqcnn-analytic.safetensors --epochs 6
+  train ggcnn --epochs 30 --patience 6
+  train gqcnn --epochs 15 --patience 4 --batch-size 64
 }
 
 lane_rgb() {
-  train ggcnn-rgb $W/ggcnn-rgb-sim-v1.safetensors --data $DATA/expert-physics \
-    --objects expert-train-physics --epochs $((2 * EPOCHS))  # RGB learns slower
-  train grconvnet $W/grconvnet-sim-v1.safetensors --data $DATA/expert-physics \
-    --objects expert-train-physics --init runs/grconvnet-cornell.safetensors --max-scenes 150 \
-    --epochs 3 --lr 1e-4  # 1e-3 undid the Cornell start (validation 0.09 against 0.29)
+  train ggcnn-rgb --epochs 30 --patience 6
+  train grconvnet --init runs/grconvnet-cornell.safetensors --epochs 12 --patience 4 --lr 2e-4
 }
 
 lane_depth & a=$!
