@@ -10,6 +10,7 @@ import pytest
 from ecnn.data.sample import Sample
 from ecnn.data.store import MANIFEST, SceneStore, SceneWriter
 from ecnn.errors import DataError, FormatError, ImageError
+from ecnn.grasp import GraspBatch
 
 from conftest import make_scene
 
@@ -98,3 +99,32 @@ def test_unwritable_folder_is_a_clear_error(tmp_path):
     blocker.write_text("x")
     with pytest.raises(DataError, match="file"):
         SceneWriter(blocker / "ds")
+
+
+def _with_dense(s: Sample, n: int = 6) -> Sample:
+    rng = np.random.default_rng(3)
+    dense = GraspBatch.create(rng.uniform(10, 50, n), rng.uniform(10, 50, n), 0.57, 12.0, 0.5)
+    return s.replace(dense_grasps=dense, dense_quality=rng.uniform(0, 1, n).astype(np.float32))
+
+
+def test_dense_labels_round_trip_and_old_files_still_load(tmp_path):
+    with SceneWriter(tmp_path / "ds") as w:
+        w.write(_with_dense(make_scene("s000")))
+        w.write(make_scene("s001", seed=1))  # a scene without dense labels (an older file)
+    store = SceneStore(tmp_path / "ds")
+    dense, plain = store[0], store[1]
+    assert dense.dense_grasps == _with_dense(make_scene("s000")).dense_grasps
+    assert dense.dense_quality.dtype == np.float32 and len(dense.dense_quality) == 6
+    assert plain.dense_grasps is None and plain.dense_quality is None
+
+
+def test_dense_labels_must_match_their_grasps(tmp_path):
+    s = _with_dense(make_scene("s000"))
+    for bad, match in (
+        (s.replace(dense_quality=None), "together"),
+        (s.replace(dense_quality=s.dense_quality[:3]), "shape"),
+        (s.replace(dense_quality=s.dense_quality + 2), r"\[0, 1\]"),
+    ):
+        with SceneWriter(tmp_path) as w, pytest.raises(ImageError, match=match):
+            w.write(bad)
+    assert not list((tmp_path / "scenes").iterdir())

@@ -125,3 +125,15 @@ def test_augment_is_seeded_and_keeps_labels_consistent():
             assert abs(t.depth[round(v), round(u)] - (0.50 + 0.01 * k)) < 2e-3
     with pytest.raises(ConfigError):
         augment(s, np.random.default_rng(0), rotation="half")
+
+
+@pytest.mark.parametrize("op", ["crop-resize", "quarter"])
+def test_dense_grasps_follow_the_image_like_the_grasps(op):
+    s = with_ids(scene_with_marks())
+    s = s.replace(dense_grasps=s.grasps, dense_quality=np.arange(4, dtype=np.float32) / 4)
+    if op == "crop-resize":
+        t = crop(s, size=40, centre="image", crop_size=80)
+    else:
+        t = warp(s, rotation_zoom_matrix(s.shape, math.pi / 2))
+    assert t.dense_grasps == t.grasps
+    np.testing.assert_array_equal(t.dense_quality, t.grasp_info["id"] / 4)

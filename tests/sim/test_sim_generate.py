@@ -13,6 +13,9 @@ from ecnn.cli import main
 from ecnn.data.sample import FAILURE, SUCCESS
 from ecnn.data.store import SceneStore
 from ecnn.errors import ConfigError, DataError, FormatError
+from ecnn.sim.analytic import analytic_label
+from ecnn.sim.scene import SceneConfig
+from ecnn.sim.sensors import sensor_model
 
 OBJECTS = "random:10-19"
 SCENES, GRASPS = 3, 4
@@ -117,6 +120,10 @@ def test_bad_input_is_a_clear_error(baseline, tmp_path):
         gen.generate(tmp_path / "x", "duck,kiwi", 1, 1)
     with pytest.raises(ConfigError, match="--scenes"):
         gen.generate(tmp_path / "x", "duck", 0, 1)
+    with pytest.raises(ConfigError, match="--dense"):
+        gen.generate(tmp_path / "x", "duck", 1, 1, dense=-1)
+    with pytest.raises(ConfigError, match="--appearance"):
+        SceneConfig(appearance="neon")
     with pytest.raises(ConfigError, match="127.0.0.1:1"):
         gen.generate(tmp_path / "x", "duck", 1, 1, ray_address="127.0.0.1:1", progress=False)
     assert not (tmp_path / "x").exists()
@@ -149,7 +156,8 @@ def test_cli_generate_prints_one_json_document_and_dataset_info_reads_it(
     assert info["positives"] == positives
     export = ["dataset", "export", str(out), "--to", "cornell", "--out", str(tmp_path / "c")]
     assert main([*export, "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["written"] == SCENES
+    with_positive = sum(len(s.positives) > 0 for s in _load_all(out).values())
+    assert json.loads(capsys.readouterr().out)["written"] == with_positive > 0
     assert (
         main(
             [
@@ -168,3 +176,47 @@ def test_cli_generate_prints_one_json_document_and_dataset_info_reads_it(
         == 2
     )
     assert "nope" in capsys.readouterr().err
+
+
+def test_scenes_carry_dense_analytic_labels_with_their_kind(baseline):
+    out, summary, scenes = baseline
+    meta = SceneStore(out).meta
+    assert meta["labels"] == {"grasps": "physics:hand", "dense_grasps": "analytic"}
+    assert meta["sensor"] == "clean" and meta["dense"] == gen.DENSE
+    for s in scenes.values():
+        assert len(s.dense_grasps) == gen.DENSE and s.dense_quality.dtype == np.float32
+        assert s.meta["labels"] == meta["labels"] and s.meta["sensor"] == "clean"
+        assert ((s.dense_grasps.angle >= -np.pi / 2) & (s.dense_grasps.angle < np.pi / 2)).all()
+    positive = np.concatenate([analytic_label(s.dense_quality) for s in scenes.values()])
+    assert summary["dense_positive_rate"] == pytest.approx(positive.mean())
+    assert 0.05 < positive.mean() < 0.6  # explicit negatives, and positives not rare
+
+
+def test_candidates_do_not_depend_on_the_sensor_or_the_appearance(baseline, tmp_path):
+    _, _, scenes = baseline
+    first = scenes[gen.scene_id(0)]
+    stereo = SceneConfig(sensor=sensor_model("realsense"))
+    gen.generate(tmp_path / "rs", OBJECTS, 1, GRASPS, seed=5, scene=stereo, progress=False)
+    rs = _load_all(tmp_path / "rs")[gen.scene_id(0)]
+    assert rs.meta["sensor"] == "realsense" and (rs.depth == 0).any()  # holes kept as 0
+    assert rs.grasps == first.grasps and rs.dense_grasps == first.dense_grasps
+    np.testing.assert_array_equal(rs.dense_quality, first.dense_quality)
+    np.testing.assert_array_equal(rs.grasp_info["analytic"], first.grasp_info["analytic"])
+    strong = SceneConfig(appearance="strong")
+    gen.generate(tmp_path / "st", OBJECTS, 1, GRASPS, seed=5, scene=strong, dense=0, progress=False)
+    st = _load_all(tmp_path / "st")[gen.scene_id(0)]
+    assert st.meta["appearance"] == "strong" and "object_texture" in st.meta["render"]
+    assert st.meta["labels"] == {"grasps": "physics:hand"} and st.dense_grasps is None
+    assert st.grasps == first.grasps and not np.array_equal(st.rgb, first.rgb)
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "names"),
+    [("--sensor", "kinect", "realsense"), ("--appearance", "neon", "strong")],
+)
+def test_cli_refuses_unknown_sensor_or_appearance(tmp_path, capsys, flag, value, names):
+    args = ["sim", "generate", "--out", str(tmp_path / "z"), "--objects", "duck", "--scenes", "1"]
+    assert main([*args, "--grasps-per-scene", "1", flag, value]) == 2
+    err = capsys.readouterr().err
+    assert value in err and names in err
+    assert not (tmp_path / "z").exists()

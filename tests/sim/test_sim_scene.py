@@ -8,7 +8,8 @@ import pytest
 
 from ecnn.camera import Camera
 from ecnn.sim.objects import parse_objects
-from ecnn.sim.scene import SceneConfig, SensorModel, SettleError, SimScene
+from ecnn.sim.scene import SceneConfig, SettleError, SimScene
+from ecnn.sim.sensors import SensorModel, sensor_model
 
 
 @pytest.fixture
@@ -93,3 +94,17 @@ def test_save_restore_returns_the_object(scene):
     scene.restore(state)
     pos, _ = p.getBasePositionAndOrientation(obj.body, physicsClientId=scene.client)
     np.testing.assert_allclose(pos, obj.position, atol=1e-9)
+
+
+def test_observe_with_truth_gives_the_clean_depth_beside_the_sensed_view():
+    config = SceneConfig(sensor=sensor_model("realsense"), appearance="strong")
+    with SimScene(config) as s:
+        obj = s.drop(parse_objects("random:5")[0], np.random.default_rng(1))
+        sample, clean = s.observe_with_truth(obj, np.random.default_rng(2))
+        _, rendered, _ = s.render(sample.meta["render"]["light"])
+    sample.validate()
+    np.testing.assert_array_equal(clean, rendered)
+    assert (sample.depth == 0).any() and (clean > 0).all()
+    assert sample.meta["sensor"] == "realsense" and sample.meta["appearance"] == "strong"
+    assert {"object_texture", "table_texture"} <= set(sample.meta["render"])
+    assert "shadow" in sample.meta["render"]["light"]

@@ -10,7 +10,10 @@ from ecnn.cli.common import add_command
 
 def _generate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     from ecnn.sim.generate import generate
+    from ecnn.sim.scene import SceneConfig
+    from ecnn.sim.sensors import sensor_model
 
+    scene = SceneConfig(sensor=sensor_model(args.sensor), appearance=args.appearance)
     summary = generate(
         args.out,
         args.objects,
@@ -21,6 +24,8 @@ def _generate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         ray_address=args.ray,
         antipodal_fraction=args.antipodal_fraction,
         robot=args.robot,
+        scene=scene,
+        dense=args.dense,
     )
 
     def pct(x: float | None) -> str:
@@ -30,6 +35,8 @@ def _generate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         f"{summary['scenes']} scenes, {summary['grasps']} grasps in {summary['out']}\n"
         f"success: antipodal {pct(summary['success_rate_antipodal'])}, "
         f"random {pct(summary['success_rate_random'])}; invalid {pct(summary['invalid'])}\n"
+        f"dense analytic: {summary['dense_grasps']} grasps, "
+        f"positive {pct(summary['dense_positive_rate'])}\n"
         f"{summary['scenes_new']} new scenes in {summary['wall_s']:.1f} s"
     )
     return summary, text
@@ -67,4 +74,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--robot", choices=("hand", "arm"), default="hand", help="floating hand or 7-DoF arm"
+    )
+    p.add_argument(
+        "--dense",
+        type=int,
+        default=512,
+        metavar="N",
+        help="dense candidates per scene labelled analytically on the clean depth (0 = off; "
+        "default 512)",
+    )
+    add_sensor_arguments(p)
+
+
+def add_sensor_arguments(p: argparse.ArgumentParser) -> None:
+    """Add ``--sensor`` and ``--appearance`` (the simulator's camera) to a command."""
+    p.add_argument(
+        "--sensor",
+        default="clean",
+        metavar="NAME",
+        help="depth sensor model (ecnn.sim.sensors): clean (small noise, holes filled) or "
+        "realsense (active stereo: z^2 noise, 1 mm steps, holes as 0, flying pixels); "
+        "default clean",
+    )
+    p.add_argument(
+        "--appearance",
+        default="default",
+        metavar="NAME",
+        help="light and colour randomisation: default, or strong (light of any direction, colour "
+        "and intensity, shadows, random table and object textures)",
     )

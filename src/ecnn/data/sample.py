@@ -52,7 +52,9 @@ class Sample:
     ``grasps``/``labels`` are labelled candidate grasps (labels :data:`SUCCESS`, :data:`FAILURE`,
     :data:`INVALID`); ``positives``/``negatives`` are ``(P, 4, 2)`` rectangles in Cornell's
     corner order. ``grasp_info`` holds extra per-grasp arrays (e.g. ``analytic``, ``sampler``)
-    of length ``len(grasps)``; ``meta`` is free-form JSON-friendly data.
+    of length ``len(grasps)``; ``meta`` is free-form JSON-friendly data. ``dense_grasps`` are
+    candidates with a dense label of another kind (the simulator's: analytic, see
+    ``meta["labels"]``), ``dense_quality`` their float32 quality in [0, 1]; both or neither.
     """
 
     rgb: np.ndarray
@@ -67,6 +69,8 @@ class Sample:
     object_id: str | None = None
     grasp_info: dict[str, np.ndarray] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
+    dense_grasps: GraspBatch | None = None
+    dense_quality: np.ndarray | None = None
 
     def validate(self, source: str | Path | None = None) -> Sample:
         """Check shapes, dtypes and lengths; raise :class:`ImageError` naming ``source``."""
@@ -83,7 +87,22 @@ class Sample:
             rect = getattr(self, name)
             if rect is not None and (rect.ndim != 3 or rect.shape[1:] != (4, 2)):
                 raise ImageError(f"{name} must be (P, 4, 2) rectangles, got {rect.shape}", source)
+        self._validate_dense(source)
         return self
+
+    def _validate_dense(self, source: str | Path | None) -> None:
+        if (self.dense_grasps is None) != (self.dense_quality is None):
+            raise ImageError("dense_grasps and dense_quality must be given together", source)
+        if self.dense_quality is None:
+            return
+        q = np.asarray(self.dense_quality)
+        if q.shape != (len(self.dense_grasps),):
+            raise ImageError(
+                f"dense_quality has shape {q.shape} for {len(self.dense_grasps)} dense grasps",
+                source,
+            )
+        if not (np.isfinite(q) & (q >= 0) & (q <= 1)).all():
+            raise ImageError("dense_quality must lie in [0, 1]", source)
 
     @property
     def shape(self) -> tuple[int, int]:

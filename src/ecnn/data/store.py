@@ -5,7 +5,8 @@ Layout::
     DIR/manifest.json        {"format": "ecnn-scenes", "version": 1, "meta": {...},
                               "scenes": {scene_id: {"file", "object_id", "grasps", ...}}}
     DIR/scenes/<id>.npz      rgb, depth, [mask], grasps (N, 7), labels, positives, negatives,
-                             info.<name> per-grasp arrays, header (JSON bytes: ids, camera, meta)
+                             info.<name> per-grasp arrays, [dense.grasps (M, 7), dense.quality
+                             (M,) float32], header (JSON bytes: ids, camera, meta)
 
 Every file is written to a temporary name and renamed, so a reader never sees half a file. The
 manifest's index is a cache of what the scene files say: a scene file missing from it (a writer
@@ -61,6 +62,9 @@ def _encode(sample: Sample) -> dict[str, np.ndarray]:
             arrays[name] = np.asarray(rect, dtype=np.float64)
     for name, arr in sample.grasp_info.items():
         arrays[f"info.{name}"] = np.asarray(arr)
+    if sample.dense_grasps is not None:
+        arrays["dense.grasps"] = sample.dense_grasps.data
+        arrays["dense.quality"] = np.asarray(sample.dense_quality, dtype=np.float32)
     return arrays
 
 
@@ -243,4 +247,6 @@ class SceneStore(GraspDataset):
             object_id=header.get("object_id"),
             grasp_info={k[5:]: v for k, v in get.items() if k.startswith("info.")},
             meta=header.get("meta", {}),
+            dense_grasps=GraspBatch(get["dense.grasps"]) if "dense.grasps" in get else None,
+            dense_quality=get.get("dense.quality"),
         ).validate(path)

@@ -78,6 +78,14 @@ def _inside(points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     )
 
 
+def _move_grasps(
+    grasps: GraspBatch, matrix: np.ndarray, shape: tuple[int, int]
+) -> tuple[GraspBatch, np.ndarray]:
+    """The mapped grasps and which of them stay inside the image."""
+    moved = _map_grasps(grasps, matrix)
+    return moved, _inside(np.stack([moved.u, moved.v], axis=1), shape)
+
+
 def _move_labels(
     sample: Sample,
     matrix: np.ndarray,
@@ -89,13 +97,17 @@ def _move_labels(
     changes: dict = dict(images)
     dropped = {}
     if sample.grasps is not None:
-        moved = _map_grasps(sample.grasps, matrix)
-        keep = _inside(np.stack([moved.u, moved.v], axis=1), shape)
+        moved, keep = _move_grasps(sample.grasps, matrix, shape)
         changes["grasps"] = moved[keep]
         if sample.labels is not None:
             changes["labels"] = sample.labels[keep]
         changes["grasp_info"] = {k: np.asarray(v)[keep] for k, v in sample.grasp_info.items()}
         dropped["grasps"] = int((~keep).sum())
+    if sample.dense_grasps is not None:
+        moved, keep = _move_grasps(sample.dense_grasps, matrix, shape)
+        changes["dense_grasps"] = moved[keep]
+        changes["dense_quality"] = np.asarray(sample.dense_quality)[keep]
+        dropped["dense_grasps"] = int((~keep).sum())
     for name in ("positives", "negatives"):
         rect = getattr(sample, name)
         if rect is None:

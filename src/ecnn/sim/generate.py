@@ -8,9 +8,13 @@ same settings skips the scenes already written and continues.
 
 Each scene file holds RGB, depth, mask, camera, the object (id, URDF, scale, pose in ``meta``),
 the candidates with their physics label (``labels``: success 1 / failure 0 / invalid -1), their
-analytic label (``grasp_info["analytic"]``), the sampler that made them (``grasp_info["sampler"]``:
-0 antipodal, 1 random) and the object's rise (``grasp_info["lift"]``); successes and failures are
-also stored as rectangles (``positives``/``negatives``).
+robust analytic quality (``grasp_info["analytic"]``), the sampler that made them
+(``grasp_info["sampler"]``: 0 antipodal, 1 random) and the object's rise (``grasp_info["lift"]``);
+successes and failures are also stored as rectangles (``positives``/``negatives``). With
+``dense`` > 0 a scene also carries that many dense candidates (``dense_grasps``) with their robust
+analytic quality (``dense_quality``, :mod:`ecnn.sim.dense`). The RGB and depth are what the sensor
+model reports; candidates are sampled, and every analytic quality computed, on the clean render's
+depth (the true geometry), so they are the same whatever the sensor and appearance.
 """
 
 from __future__ import annotations
@@ -35,8 +39,9 @@ from ecnn.data.sample import FAILURE, INVALID, SUCCESS, Sample
 from ecnn.data.store import SceneStore, SceneWriter
 from ecnn.distributed import ray_map
 from ecnn.errors import ConfigError
-from ecnn.sim.analytic import analytic_quality
+from ecnn.sim.analytic import analytic_label, analytic_quality
 from ecnn.sim.arm import PandaArm
+from ecnn.sim.dense import dense_labels
 from ecnn.sim.hand import FloatingHand
 from ecnn.sim.objects import ObjectSpec, parse_objects
 from ecnn.sim.sampler import ANTIPODAL, RANDOM, sample_grasps
@@ -45,6 +50,8 @@ from ecnn.sim.scene import SceneConfig, SettleError, SimScene
 log = logging.getLogger(__name__)
 
 ROBOTS = ("hand", "arm")
+DENSE = 512
+"""Dense analytic candidates per scene by default."""
 MAX_OBJECT_DRAWS = 5
 """Objects drawn for one scene before giving up when none settles (each gets its re-drops)."""
 
@@ -59,9 +66,16 @@ class Job:
     antipodal_fraction: float = 0.5
     robot: str = "hand"
     scene: SceneConfig = field(default_factory=SceneConfig)
+    dense: int = DENSE
+
+    def labels(self) -> dict[str, str]:
+        """The kind of each label the scenes carry."""
+        kinds = {"grasps": f"physics:{self.robot}"}
+        return {**kinds, "dense_grasps": "analytic"} if self.dense else kinds
 
     def meta(self, spec: str) -> dict[str, Any]:
         """The dataset-level metadata (a resumed folder must have the same)."""
+        sensor = self.scene.sensor
         return {
             "generator": "ecnn.sim.generate",
             "objects": spec,
@@ -69,6 +83,10 @@ class Job:
             "seed": self.seed,
             "antipodal_fraction": self.antipodal_fraction,
             "robot": self.robot,
+            "sensor": "none" if sensor is None else sensor.name,
+            "appearance": self.scene.appearance,
+            "dense": self.dense,
+            "labels": self.labels(),
             "scene": self.scene.to_dict(),
             "holdout": any(o.is_holdout for o in self.objects),
         }
@@ -104,16 +122,21 @@ def simulate_scene(job: Job, index: int) -> Sample:
                 if len(unsettled) >= MAX_OBJECT_DRAWS:
                     raise
         robot.park()
-        sample = sim.observe(obj, rng)
+        sample, clean = sim.observe_with_truth(obj, rng)
         grasps, sampler = sample_grasps(
-            sample.depth,
+            clean,
             sim.camera,
             job.grasps_per_scene,
             rng,
             mask=sample.mask,
             antipodal_fraction=job.antipodal_fraction,
         )
-        analytic = analytic_quality(sample.depth, sim.camera, grasps, rng)
+        analytic = analytic_quality(clean, sim.camera, grasps, rng)
+        dense: dict[str, Any] = {}
+        if job.dense:
+            dense["dense_grasps"], dense["dense_quality"], _ = dense_labels(
+                clean, sim.camera, job.dense, rng, sample.mask
+            )
         state = sim.save()
         results = []
         for pose in sim.camera.to_world(grasps):
@@ -127,8 +150,10 @@ def simulate_scene(job: Job, index: int) -> Sample:
         unsettled_objects=unsettled,
         steps=int(sum(r.steps for r in results)),
         reasons=[r.reason for r in results],
+        labels=job.labels(),
     )
     return sample.replace(
+        **dense,
         scene_id=scene_id(index),
         grasps=grasps,
         labels=labels,
@@ -179,23 +204,27 @@ def _check_reachable(address: str) -> None:
 
 
 # --- the job ---------------------------------------------------------------------------------
-Tally = tuple[np.ndarray, np.ndarray, int, int]
-"""What the summary needs of a scene: labels, sampler codes, re-drops, objects replaced."""
+Tally = tuple[np.ndarray, np.ndarray, int, int, np.ndarray]
+"""What the summary needs of a scene: labels, sampler codes, re-drops, objects replaced and the
+dense analytic labels."""
 
 
 def _tally(sample: Sample) -> Tally:
     meta = sample.meta
+    dense = np.zeros(0, bool) if sample.dense_quality is None else sample.dense_quality
     return (
         sample.labels,
         sample.grasp_info["sampler"],
         int(meta.get("redraws", 0)),
         len(meta.get("unsettled_objects", [])),
+        analytic_label(dense),
     )
 
 
 def _rates(tallies: Sequence[Tally]) -> dict[str, Any]:
     labels = np.concatenate([np.zeros(0, np.int8), *(t[0] for t in tallies)])
     sampler = np.concatenate([np.zeros(0, np.int8), *(t[1] for t in tallies)])
+    dense = np.concatenate([np.zeros(0, bool), *(t[4] for t in tallies)])
 
     def rate(mask: np.ndarray) -> float | None:
         return float(np.mean(labels[mask] == SUCCESS)) if mask.any() else None
@@ -208,6 +237,8 @@ def _rates(tallies: Sequence[Tally]) -> dict[str, Any]:
         "invalid_trials": int(np.sum(labels == INVALID)),
         "redraws": sum(t[2] for t in tallies),
         "objects_replaced": sum(t[3] for t in tallies),
+        "dense_grasps": len(dense),
+        "dense_positive_rate": float(dense.mean()) if len(dense) else None,
     }
 
 
@@ -223,8 +254,12 @@ def generate(
     robot: str = "hand",
     scene: SceneConfig | None = None,
     progress: bool = True,
+    dense: int = DENSE,
 ) -> dict[str, Any]:
     """Generate (or continue) a dataset of ``scenes`` scenes in ``out``; returns a summary.
+
+    ``scene`` holds the sensor model and appearance; ``dense`` is the number of dense analytic
+    candidates per scene (0: none).
 
     The summary's rates are over all trials of the dataset's first ``scenes`` scenes (invalid
     trials count as not successful); ``trials_per_s`` and ``wall_s`` are of this run only.
@@ -241,6 +276,8 @@ def generate(
         raise ConfigError(f"antipodal_fraction must be in [0, 1], got {antipodal_fraction}")
     if robot not in ROBOTS:
         raise ConfigError(f"--robot must be one of {ROBOTS}, got {robot!r}")
+    if isinstance(dense, bool) or not isinstance(dense, int | np.integer) or dense < 0:
+        raise ConfigError(f"--dense must be an integer >= 0, got {dense!r}")
     job = Job(
         tuple(parse_objects(objects)),
         grasps_per_scene,
@@ -248,6 +285,7 @@ def generate(
         antipodal_fraction,
         robot,
         scene or SceneConfig(),
+        int(dense),
     )
     if job.meta(objects)["holdout"]:
         log.warning("objects include the hold-out (random_urdfs 900-999): never train on them")
@@ -288,8 +326,14 @@ def generate(
         "trials_new": trials,
         "trials_per_s": trials / wall if wall > 0 else None,
         "images_per_s": len(new) / wall if wall > 0 else None,
+        "s_per_scene": wall / len(new) if new else None,
         "wall_s": wall,
         "workers": workers,
         "backend": "local" if ray_address is None else "ray",
         "seed": seed,
+        "robot": robot,
+        "sensor": job.meta(objects)["sensor"],
+        "appearance": job.scene.appearance,
+        "dense": job.dense,
+        "labels": job.labels(),
     }

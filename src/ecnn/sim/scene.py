@@ -4,10 +4,11 @@ Each :class:`SimScene` owns its own PyBullet DIRECT client (nothing is shared be
 The view and projection matrices are built from an :class:`~ecnn.camera.Camera`, so a world point
 renders at the pixel :meth:`Camera.project` gives (pixel column ``i`` and row ``j`` are centred
 on ``u = i``, ``v = j``). Depth is the metric camera z; the mask comes from the segmentation
-buffer. The optional :class:`SensorModel` adds depth noise and dropout holes, then fills the holes
-from the nearest valid pixel, so depth stays finite and > 0 as a :class:`Sample` needs; lights,
-table and object colours are randomised for RGB. ``save``/``restore`` let one rendered scene serve
-many grasp trials.
+buffer. The optional sensor model (:mod:`ecnn.sim.sensors`: ``clean`` fills its holes,
+``realsense`` leaves them as 0) turns the clean render into sensed images; lights, table and
+object colours are randomised for RGB (``appearance``: ``default``, or ``strong`` for wide light
+direction, colour and intensity, shadows and random textures on the table and the object).
+``save``/``restore`` let one rendered scene serve many grasp trials.
 """
 
 from __future__ import annotations
@@ -19,63 +20,25 @@ from typing import Any
 
 import numpy as np
 import pybullet as p
-from scipy import ndimage
 
 from ecnn.camera import Camera
 from ecnn.data.sample import Sample
-from ecnn.errors import EcnnError
+from ecnn.errors import ConfigError, EcnnError
 from ecnn.sim.objects import ObjectSpec, data_path
+from ecnn.sim.sensors import Sensor, SensorModel
 
 TIME_STEP = 1.0 / 240.0
 SOLVER_ITERATIONS = 50
 NEAR, FAR = 0.05, 2.0
 TABLE_TEXTURES = ("", "tex256.png", "checker_blue.png", "checker_grid.jpg", "uvmap.png")
 """Table textures from ``pybullet_data`` ("" = plain colour)."""
+STRONG_TEXTURES = (*TABLE_TEXTURES, "colors16.png", "cube.png", "duckCM.png")
+"""Textures for the table and the object under ``appearance="strong"``."""
+APPEARANCES = ("default", "strong")
 
 
 class SettleError(EcnnError):
     """An object did not come to rest on the table within the allowed redraws."""
-
-
-@dataclass(frozen=True)
-class SensorModel:
-    """Depth sensor imperfections: Gaussian noise and dropout holes (filled afterwards)."""
-
-    noise_m: float = 0.0005
-    """Standard deviation of per-pixel depth noise (m)."""
-    edge_dropout: float = 0.3
-    """Probability that a pixel on a depth edge is lost."""
-    edge_jump_m: float = 0.005
-    """Depth step between neighbours (m) that makes a pixel an edge pixel."""
-    holes: int = 3
-    """Mean number of random elliptical holes per image."""
-    hole_radius_px: tuple[int, int] = (2, 6)
-    rgb_noise: float = 2.0
-    """Standard deviation of RGB pixel noise (0-255 scale)."""
-
-    def depth(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """A sensed copy of a clean metric depth image: noisy, with holes filled."""
-        h, w = depth.shape
-        out = depth + rng.normal(0.0, self.noise_m, depth.shape)
-        jump = np.maximum(
-            np.abs(ndimage.sobel(depth, axis=0)), np.abs(ndimage.sobel(depth, axis=1))
-        )
-        edge = jump > 4 * self.edge_jump_m  # a Sobel filter answers 4x a one-pixel step
-        lost = edge & (rng.random(depth.shape) < self.edge_dropout)
-        yy, xx = np.mgrid[:h, :w]
-        for _ in range(rng.poisson(self.holes)):
-            cy, cx = rng.uniform(0, h), rng.uniform(0, w)
-            ry, rx = rng.uniform(*self.hole_radius_px, size=2)
-            lost |= ((yy - cy) / ry) ** 2 + ((xx - cx) / rx) ** 2 <= 1.0
-        if lost.all():
-            return depth.astype(np.float32)
-        _, (iy, ix) = ndimage.distance_transform_edt(lost, return_indices=True)
-        return out[iy, ix].astype(np.float32)
-
-    def rgb(self, rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """A noisy copy of an RGB image."""
-        noisy = rgb.astype(np.float32) + rng.normal(0.0, self.rgb_noise, rgb.shape)
-        return np.clip(np.round(noisy), 0, 255).astype(np.uint8)
 
 
 @dataclass(frozen=True)
@@ -92,7 +55,13 @@ class SceneConfig:
     keep_radius_m: float = 0.12
     """A settled object farther than this from the centre is re-drawn (stays in view)."""
     randomize: bool = True
-    sensor: SensorModel | None = field(default_factory=SensorModel)
+    sensor: Sensor | None = field(default_factory=SensorModel)
+    appearance: str = "default"
+    """Randomisation range of lights and colours: one of :data:`APPEARANCES`."""
+
+    def __post_init__(self) -> None:
+        if self.appearance not in APPEARANCES:
+            raise ConfigError(f"--appearance must be one of {APPEARANCES}, got {self.appearance!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly settings (recorded in the dataset meta)."""
@@ -218,10 +187,16 @@ class SimScene:
         return self._textures[name]
 
     def randomize(self, obj: DroppedObject, rng: np.random.Generator) -> dict[str, Any]:
-        """Random table colour/texture and object colour; returns the render settings."""
-        c = self.client
-        table_rgba = [*rng.uniform(0.2, 1.0, 3).round(3).tolist(), 1.0]
-        texture = str(rng.choice(TABLE_TEXTURES))
+        """Random table colour/texture, object colour and light; returns the render settings.
+
+        ``appearance="strong"`` widens every range: light from any direction above the table,
+        of any colour and intensity, with or without shadows; random textures and colours on the
+        table and on every object (named ones too).
+        """
+        c, strong = self.client, self.config.appearance == "strong"
+        textures = STRONG_TEXTURES if strong else TABLE_TEXTURES
+        table_rgba = [*rng.uniform(0.05 if strong else 0.2, 1.0, 3).round(3).tolist(), 1.0]
+        texture = str(rng.choice(textures))
         p.changeVisualShape(
             self.table,
             -1,
@@ -230,19 +205,27 @@ class SimScene:
             physicsClientId=c,
         )
         settings: dict[str, Any] = {"table_rgba": table_rgba, "table_texture": texture}
-        if obj.spec.object_id.startswith("random:"):
-            rgba = [*rng.uniform(0.05, 1.0, 3).round(3).tolist(), 1.0]
-            p.changeVisualShape(obj.body, -1, rgbaColor=rgba, physicsClientId=c)
+        if strong or obj.spec.object_id.startswith("random:"):
+            rgba = [*rng.uniform(0.02 if strong else 0.05, 1.0, 3).round(3).tolist(), 1.0]
+            look: dict[str, Any] = {"rgbaColor": rgba}
             settings["object_rgba"] = rgba
+            if strong:
+                settings["object_texture"] = str(rng.choice(textures))
+                tex = settings["object_texture"]
+                look["textureUniqueId"] = self._texture(tex) if tex else -1
+            p.changeVisualShape(obj.body, -1, **look, physicsClientId=c)
         direction = rng.normal(size=3)
-        direction[2] = abs(direction[2]) + 1.0
+        direction[2] = abs(direction[2]) + (0.05 if strong else 1.0)
+        lo, hi = ((0.3, 1.0), (0.05, 1.0)) if strong else ((0.8, 1.0), (0.3, 0.7))
         settings["light"] = {
             "lightDirection": (direction / np.linalg.norm(direction)).round(4).tolist(),
-            "lightColor": rng.uniform(0.8, 1.0, 3).round(3).tolist(),
-            "lightAmbientCoeff": round(float(rng.uniform(0.3, 0.7)), 3),
-            "lightDiffuseCoeff": round(float(rng.uniform(0.3, 0.7)), 3),
-            "lightSpecularCoeff": round(float(rng.uniform(0.0, 0.3)), 3),
+            "lightColor": rng.uniform(*lo, 3).round(3).tolist(),
+            "lightAmbientCoeff": round(float(rng.uniform(*(hi if strong else (0.3, 0.7)))), 3),
+            "lightDiffuseCoeff": round(float(rng.uniform(*hi)), 3),
+            "lightSpecularCoeff": round(float(rng.uniform(0.0, 1.0 if strong else 0.3)), 3),
         }
+        if strong:
+            settings["light"]["shadow"] = int(rng.random() < 0.5)
         return settings
 
     # --- camera --------------------------------------------------------------------------
@@ -265,12 +248,23 @@ class SimScene:
 
     def observe(self, obj: DroppedObject, rng: np.random.Generator) -> Sample:
         """Render a (randomised, sensed) view of ``obj``: a Sample without grasps yet."""
+        return self.observe_with_truth(obj, rng)[0]
+
+    def observe_with_truth(
+        self, obj: DroppedObject, rng: np.random.Generator
+    ) -> tuple[Sample, np.ndarray]:
+        """:meth:`observe`, and the clean depth (the true geometry) of the same view.
+
+        The appearance and the sensor draw from generators spawned off ``rng``, so what ``rng``
+        gives afterwards (the candidate grasps) does not depend on the appearance or the sensor.
+        """
         cfg = self.config
-        settings = self.randomize(obj, rng) if cfg.randomize else {}
+        look, sense = rng.spawn(2)
+        settings = self.randomize(obj, look) if cfg.randomize else {}
         rgb, depth, seg = self.render(settings.get("light"))
+        clean = depth
         if cfg.sensor is not None:
-            depth = cfg.sensor.depth(depth, rng)
-            rgb = cfg.sensor.rgb(rgb, rng)
+            rgb, depth = cfg.sensor.sense(rgb, depth, seg, self.camera, sense)
         meta = {
             "object": {
                 "id": obj.spec.object_id,
@@ -281,8 +275,10 @@ class SimScene:
             },
             "redraws": obj.redraws,
             "render": settings,
+            "sensor": "none" if cfg.sensor is None else cfg.sensor.name,
+            "appearance": cfg.appearance if cfg.randomize else "none",
         }
-        return Sample(
+        sample = Sample(
             rgb=rgb,
             depth=depth,
             mask=seg == obj.body,
@@ -290,6 +286,7 @@ class SimScene:
             object_id=obj.spec.object_id,
             meta=meta,
         )
+        return sample, clean
 
     # --- state ---------------------------------------------------------------------------
     def save(self) -> int:
