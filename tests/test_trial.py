@@ -73,3 +73,24 @@ def test_wilson_interval():
     assert p == pytest.approx(26 / 30) and lo == pytest.approx(0.7032, abs=1e-3)
     assert hi == pytest.approx(0.9469, abs=1e-3)
     assert wilson(0, 10)[1] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_trials_run_with_the_realsense_sensor_and_refuse_unknown_ones(ensembles):
+    settings = TrialSettings(
+        objects="cube", poses=1, seed=1, robot="hand", candidates=16, sensor="realsense"
+    )
+    out = run_trials(ensembles, ["ggcnn", "average"], settings)
+    assert out["settings"]["sensor"] == "realsense" and len(out["trials"]) == 2
+    with pytest.raises(ConfigError, match="--sensor"):
+        run_trials(ensembles, ["average"], TrialSettings(objects="cube", sensor="kinect"))
+    with pytest.raises(ConfigError, match="--appearance"):
+        run_trials(ensembles, ["average"], TrialSettings(objects="cube", appearance="neon"))
+
+
+@pytest.mark.parametrize("command", ["trial", "demo"])
+def test_cli_passes_the_sensor_through(command, tmp_path, capsys):
+    from ecnn.cli import main
+
+    args = [command, "--sensor", "kinect"] + (["--out", str(tmp_path)] if command == "demo" else [])
+    assert main(args) == 2
+    assert "kinect" in capsys.readouterr().err

@@ -26,6 +26,8 @@ from ecnn.experts.registry import DEFAULT_WEIGHTS
 from ecnn.fileio import write_json
 from ecnn.report import write_report
 from ecnn.sim.generate import generate
+from ecnn.sim.scene import SceneConfig
+from ecnn.sim.sensors import sensor_model
 from ecnn.train.gates import GateTrainConfig, train_gate
 from ecnn.trial import TrialSettings, markdown, run_trials
 
@@ -67,9 +69,18 @@ def _experts() -> list[Any]:
 
 
 def run_demo(
-    out: str | Path, quick: bool = False, seed: int = 0, workers: int = 2
+    out: str | Path,
+    quick: bool = False,
+    seed: int = 0,
+    workers: int = 2,
+    sensor: str = "clean",
+    appearance: str = "default",
 ) -> dict[str, Any]:
-    """Run every step into ``out``; returns the evaluation, the trials and the timings."""
+    """Run every step into ``out``; returns the evaluation, the trials and the timings.
+
+    ``sensor`` and ``appearance`` set the simulator's camera for the data and the trials.
+    """
+    camera = SceneConfig(sensor=sensor_model(sensor), appearance=appearance)
     size = QUICK if quick else FULL
     out = Path(out)
     timings: dict[str, float] = {}
@@ -87,7 +98,13 @@ def run_demo(
     for k, (name, folder) in enumerate(data.items()):
         scenes = size.gate_scenes if name == "gate-train" else size.test_scenes
         generated[name] = generate(
-            folder, name, scenes, size.grasps_per_scene, seed=seed + k, workers=workers
+            folder,
+            name,
+            scenes,
+            size.grasps_per_scene,
+            seed=seed + k,
+            workers=workers,
+            scene=camera,
         )
     step("generate")
     caches = {name: out / "cache" / name for name in data}
@@ -134,7 +151,14 @@ def run_demo(
     trials = run_trials(
         loaded,
         policies,
-        TrialSettings(size.trial_objects, size.trial_poses, seed=seed, robot="panda"),
+        TrialSettings(
+            size.trial_objects,
+            size.trial_poses,
+            seed=seed,
+            robot="panda",
+            sensor=sensor,
+            appearance=appearance,
+        ),
         lambda jobs: tqdm(jobs, desc="trials", unit="scene", disable=None),
     )
     step("trials")

@@ -5,7 +5,9 @@ sees the same overhead RGB-D image and the same candidate set (antipodal samples
 image, without the object mask, plus each generative expert's proposals, their gripper depth
 set as the sampler sets it), picks its best
 candidate, and the robot executes it from the same saved simulator state. A policy is an expert
-alone (its own quality) or a combiner (the ensemble quality).
+alone (its own quality) or a combiner (the ensemble quality). The camera's sensor model and
+appearance are settings (``--sensor``, ``--appearance``); the sampler and the gripper depth read
+the sensed depth with its holes inpainted, as a robot would.
 """
 
 from __future__ import annotations
@@ -18,12 +20,14 @@ import numpy as np
 
 from ecnn.ensemble import Ensemble
 from ecnn.errors import ConfigError
+from ecnn.experts.adapters import fill_invalid_depth
 from ecnn.sim.arm import PandaArm
 from ecnn.sim.hand import FloatingHand
 from ecnn.sim.objects import parse_objects
 from ecnn.sim.outcome import Outcome
 from ecnn.sim.sampler import place_grasps, sample_grasps
-from ecnn.sim.scene import SimScene
+from ecnn.sim.scene import SceneConfig, SimScene
+from ecnn.sim.sensors import sensor_model
 
 ROBOTS = ("panda", "hand")
 
@@ -39,6 +43,8 @@ class TrialSettings:
     robot: str = "panda"
     candidates: int = 64
     proposals: int = 5
+    sensor: str = "clean"
+    appearance: str = "default"
 
 
 def policy_scorers(
@@ -75,6 +81,7 @@ def run_trials(
     if settings.poses < 1 or settings.repeats < 1:
         raise ConfigError("--poses and --repeats must be >= 1")
     scorers = policy_scorers(ensembles, policies)
+    config = SceneConfig(sensor=sensor_model(settings.sensor), appearance=settings.appearance)
     objects = parse_objects(settings.objects)
     base = ensembles[0]
     jobs = [(o, p) for o in range(len(objects)) for p in range(settings.poses * settings.repeats)]
@@ -82,19 +89,20 @@ def run_trials(
     for o, pose in progress(jobs):
         spec = objects[o]
         rng = np.random.default_rng(np.random.SeedSequence([settings.seed, o, pose]))
-        with SimScene() as sim:
+        with SimScene(config) as sim:
             robot = PandaArm(sim.client) if settings.robot == "panda" else FloatingHand(sim.client)
             obj = sim.drop(spec, rng)
             robot.park()
             sample = sim.observe(obj, rng).replace(mask=None)
+            seen = fill_invalid_depth(sample.depth, "inpaint", spec.object_id)
             cand, _ = sample_grasps(
-                sample.depth, sim.camera, settings.candidates, rng, antipodal_fraction=1.0
+                seen, sim.camera, settings.candidates, rng, antipodal_fraction=1.0
             )
             grasps, scored = base.propose(
                 sample,
                 cand,
                 settings.proposals,
-                place=lambda g, d=sample.depth, cam=sim.camera: place_grasps(d, cam, g),
+                place=lambda g, d=seen, cam=sim.camera: place_grasps(d, cam, g),
             )
             state = sim.save()
             for policy, score in scorers.items():

@@ -6,12 +6,20 @@ import argparse
 from typing import Any
 
 from ecnn.cli.common import add_command
+from ecnn.cli.sim import add_sensor_arguments
 
 
 def _demo(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     from ecnn.demo import run_demo, summary_text
 
-    result = run_demo(args.out, quick=args.quick, seed=args.seed, workers=args.workers)
+    result = run_demo(
+        args.out,
+        quick=args.quick,
+        seed=args.seed,
+        workers=args.workers,
+        sensor=args.sensor,
+        appearance=args.appearance,
+    )
     text = (
         f"{summary_text(result)}\n\nreport: {args.out}/report.md, {args.out}/report.html "
         f"(timings {result['timings_s']})"
@@ -26,3 +34,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     p.add_argument("--seed", type=int, default=0, help="seed of every step (default 0)")
     p.add_argument("--workers", type=int, default=2, help="simulation worker processes (2)")
+    add_sensor_arguments(p)

@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from ecnn.cli.common import add_command
+from ecnn.cli.sim import add_sensor_arguments
 
 
 def _trial(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
@@ -21,7 +22,14 @@ def _trial(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         args.policies.split(",") if args.policies else first.names + [e.kind for e in ensembles]
     )
     settings = TrialSettings(
-        args.objects, args.poses, args.repeats, args.seed, args.arm, args.candidates
+        args.objects,
+        args.poses,
+        args.repeats,
+        args.seed,
+        args.arm,
+        args.candidates,
+        sensor=args.sensor,
+        appearance=args.appearance,
     )
     result = run_trials(
         ensembles,
@@ -55,3 +63,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--candidates", type=int, default=64, help="antipodal candidates per scene")
     p.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    add_sensor_arguments(p)
