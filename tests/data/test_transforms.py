@@ -164,3 +164,15 @@ def test_roi_crop_magnifies_the_object():
     assert view.meta["transforms"][-1]["centre"] == "foreground"
     cols = np.nonzero(foreground(view.depth))[1]
     assert cols.max() - cols.min() + 1 >= 0.35 * 300  # the 40 px box spans ~40 % of the input
+
+
+@pytest.mark.parametrize("op", ["crop-resize", "quarter"])
+def test_dense_grasps_follow_the_image_like_the_grasps(op):
+    s = with_ids(scene_with_marks())
+    s = s.replace(dense_grasps=s.grasps, dense_quality=np.arange(4, dtype=np.float32) / 4)
+    if op == "crop-resize":
+        t = crop(s, size=40, centre="image", crop_size=80)
+    else:
+        t = warp(s, rotation_zoom_matrix(s.shape, math.pi / 2))
+    assert t.dense_grasps == t.grasps
+    np.testing.assert_array_equal(t.dense_quality, t.grasp_info["id"] / 4)
