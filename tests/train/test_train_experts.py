@@ -47,7 +47,8 @@ def card_of(capsys) -> dict:
 def test_grasp_maps_draw_the_centre_third():
     along = GraspBatch.create([30.0], [20.0], 0.0, 30.0, 0.0, jaw=10.0)
     maps = grasp_maps(along.rectangles(), (48, 64))
-    pos, cos, sin, width = maps
+    pos, cos, sin, width, mask, weight = maps
+    assert (mask == pos).all() and weight[20, 30] == 1 and weight[0, 0] == BACKGROUND_WEIGHT
     assert pos[20, 30] == 1 and pos[20, 26] == 1 and pos[20, 34] == 1
     assert pos[20, 22] == 0 and pos[20, 38] == 0  # beyond a third of the 30 px opening
     assert pos[16, 30] == 1 and pos[26, 30] == 0  # the full 10 px jaw across
@@ -57,6 +58,10 @@ def test_grasp_maps_draw_the_centre_third():
     d = grasp_maps(diagonal.rectangles(), (48, 64))
     assert d[1, 20, 30] == pytest.approx(0, abs=1e-6) and d[2, 20, 30] == pytest.approx(1)
     assert d[3, 20, 30] == 1.0  # clipped at 150 px
+    failed = GraspBatch.create([10.0], [10.0], 0.0, 30.0, 0.0, jaw=10.0)
+    both = grasp_maps(along.rectangles(), (48, 64), negatives=failed.rectangles())
+    assert both[0, 10, 10] == 0 and both[5, 10, 10] == 1  # an explicit, weighted failure
+    assert both[0, 20, 30] == 1
     empty = grasp_maps(np.zeros((0, 4, 2)), (8, 8))
     assert not empty[:5].any() and np.allclose(empty[5], BACKGROUND_WEIGHT)
 
@@ -114,7 +119,7 @@ def test_map_examples_move_targets_with_the_view(tmp_path: Path):
     examples = MapExamples(SceneStore(tmp_path / "d"), [0], "rgbd", 48, seed=1)
     views = [examples.example(0, epoch) for epoch in range(4)]
     for e in views:
-        assert e.image.shape == (4, 48, 48) and e.maps.shape == (4, 48, 48)
+        assert e.image.shape == (4, 48, 48) and e.maps.shape == (6, 48, 48)
         (g,) = e.truth
         assert e.maps[0, round(g.v), round(g.u)] == 1
         assert e.maps[1, round(g.v), round(g.u)] == pytest.approx(np.cos(2 * g.angle), abs=1e-6)
@@ -180,7 +185,8 @@ def test_gqcnn_learns_analytic_labels_then_fine_tunes(tiny: Path, tmp_path: Path
                  "--init", str(first)) == 0  # fmt: skip
     card2 = card_of(capsys)
     assert card2["init"]["sha256"] == card["sha256"]
-    assert card2["options"] == card["options"]  # fine-tuning keeps the input statistics
+    kept = {k: v for k, v in card["options"].items() if k != "calibration"}
+    assert kept.items() <= card2["options"].items()  # fine-tuning keeps the input statistics
     expert = create("gqcnn", weights=tuned)
     scene = make_scene(size=64)
     q = expert.score(scene, scene.grasps)
@@ -197,7 +203,9 @@ def test_grconvnet_starts_from_imported_weights(tmp_path, shared_data, capsys):
     args = ["grconvnet", "--data", str(data), "--out", str(out), "--val-fraction", "0.34"]
     assert train(*args, "--epochs", "1", "--init", str(imported), "--lr", "0", "--json") == 0
     card = card_of(capsys)
-    assert card["options"] == {"channels": 16, "dropout": 0.1, "crop": 224}
+    options = {k: v for k, v in card["options"].items() if k != "calibration"}
+    assert options == {"channels": 16, "dropout": 0.1, "crop": 224, "roi": 0.4}
+    assert card["calibration"]["fitted"] == ("calibration" in card["options"])
     assert card["init"]["sha256"] == sha256(imported)
     trained = create("grconvnet", weights=out).module.state_dict()
     start = create("grconvnet", weights=imported).module.state_dict()
