@@ -77,13 +77,14 @@ def test_occlusion_shadow_lies_beside_the_near_edge_with_the_disparity_width():
 
 def test_holes_on_dark_and_shiny_surfaces():
     depth = np.full((128, 128), 0.6, np.float32)
-    rgb = GREY.copy()
-    rgb[10:50, 10:50] = 5  # a black patch
+    rgb, seg = GREY.copy(), np.zeros((128, 128), np.int32)
+    rgb[10:50, 10:50], seg[10:50, 10:50] = 5, 1  # a black object, flat on the table
     rgb[70:110, 70:110] = 255  # a saturated highlight
-    _, d = _sense(StereoSensor(), depth, rgb=rgb)
-    assert (d[10:50, 10:50] == 0).mean() > 0.8
+    rgb[10:50:4, 70:110] = 0  # black print on the grey table: not a dark surface
+    _, d = _sense(StereoSensor(), depth, rgb=rgb, seg=seg)
+    np.testing.assert_allclose((d[12:48, 12:48] == 0).mean(), StereoSensor.dark_dropout, atol=0.05)
     assert (d[70:110, 70:110] == 0).mean() > 0.8
-    assert (d[10:50, 70:110] == 0).mean() == 0  # the same depth under grey: all read
+    assert (d[10:50, 70:110] == 0).mean() == 0  # the same depth on the printed table: all read
 
 
 def test_flying_pixels_lie_between_foreground_and_background():

@@ -6,9 +6,10 @@ A model turns the clean render (RGB, metric depth, segmentation) into what a sen
   nearest valid pixel, so every pixel holds a reading (the simulator's historical behaviour).
 - ``realsense``: :class:`StereoSensor`, an active-stereo (RealSense D4xx-like) model: noise that
   grows with ``z**2`` (depth from disparity), 1 mm quantisation, holes left as 0 ("no reading")
-  in the stereo occlusion shadow beside depth edges, at random on edges, on dark surfaces (the
-  projected pattern is not seen) and on specular highlights (saturated RGB), and flying pixels
-  on edges whose depth lies between the foreground and the background.
+  in the stereo occlusion shadow beside depth edges, at random on edges, on dark surfaces (a
+  segment whose median RGB luma is low: the projected pattern is not seen; dark print on a
+  bright table is not such a surface) and on specular highlights (saturated RGB), and flying
+  pixels on edges whose depth lies between the foreground and the background.
 """
 
 from __future__ import annotations
@@ -119,8 +120,8 @@ class StereoSensor:
     flying: float = 0.5
     """Probability that a kept depth-edge pixel reads between foreground and background."""
     dark_luma: float = 30.0
-    """Luma (0-255) below which a surface returns too little of the pattern."""
-    dark_dropout: float = 0.9
+    """Median luma (0-255) of a segment below which it returns too little of the pattern."""
+    dark_dropout: float = 0.6
     shiny_luma: float = 250.0
     """Luma at or above which a pixel is a specular highlight (saturated in RGB)."""
     shiny_dropout: float = 0.9
@@ -141,15 +142,26 @@ class StereoSensor:
             hidden[:, k:] |= (shift >= k) & (depth[:, k:] - depth[:, :-k] > self.edge_jump_m)
         return hidden
 
+    def dark(self, luma: np.ndarray, seg: np.ndarray | None) -> np.ndarray:
+        """Pixels of dark surfaces: segments (or, without ``seg``, pixels) of low median luma."""
+        if seg is None:
+            return luma < self.dark_luma
+        ids, inverse = np.unique(seg, return_inverse=True)
+        median = np.asarray(ndimage.median(luma, inverse.reshape(seg.shape), np.arange(len(ids))))
+        return (median < self.dark_luma)[inverse.reshape(seg.shape)]
+
     def sense(
         self,
         rgb: np.ndarray,
         depth: np.ndarray,
-        seg: np.ndarray,
+        seg: np.ndarray | None,
         camera: Camera,
         rng: np.random.Generator,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The sensed ``(rgb, depth)`` of a clean render; depth 0 where there is no reading."""
+        """The sensed ``(rgb, depth)`` of a clean render; depth 0 where there is no reading.
+
+        ``seg`` is the segmentation (body id per pixel), for edges and dark surfaces.
+        """
         z = np.asarray(depth, np.float64)
         edges = depth_edges(z, self.edge_jump_m)
         if seg is not None:
@@ -165,7 +177,7 @@ class StereoSensor:
         draw = rng.random(z.shape)
         lost = self.shadow(z, camera)
         lost |= edges & ~fly & (draw < self.edge_dropout)
-        lost |= (luma < self.dark_luma) & (draw < self.dark_dropout)
+        lost |= self.dark(luma, seg) & (draw < self.dark_dropout)
         lost |= (luma >= self.shiny_luma) & (draw < self.shiny_dropout)
         lost |= out < self.min_range_m
         out[lost] = 0.0
