@@ -9,7 +9,7 @@ import torch
 from ecnn.data.cornell import CornellDataset
 from ecnn.data.sample import Sample
 from ecnn.errors import ConfigError, ImageError
-from ecnn.experts import create
+from ecnn.experts import adapters, create
 from ecnn.experts.base import torch_threads
 from ecnn.grasp import GraspBatch
 
@@ -159,6 +159,12 @@ def test_fingerprint_follows_weights_and_adapter_settings():
     assert create("ggcnn", crop=200).fingerprint != a.fingerprint
     assert create("gqcnn").fingerprint != create("gqcnn", image_mean=0.6).fingerprint
     assert create("grconvnet").fingerprint != create("grconvnet", channels=8).fingerprint
+
+
+def test_fingerprint_follows_the_adapter_code_version(monkeypatch):
+    before = create("ggcnn").fingerprint
+    monkeypatch.setattr(adapters, "ADAPTER_VERSION", adapters.ADAPTER_VERSION + 1)
+    assert create("ggcnn").fingerprint != before
 
 
 def test_threads_are_set_for_the_call_and_restored():

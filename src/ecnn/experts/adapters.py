@@ -28,6 +28,7 @@ from ecnn.errors import ConfigError, ImageError
 from ecnn.grasp import GraspBatch
 
 __all__ = [
+    "ADAPTER_VERSION",
     "CHANNELS",
     "GraspCropAdapter",
     "ImageAdapter",
@@ -45,6 +46,11 @@ CHANNELS = {"depth": 1, "rgb": 3, "rgbd": 4}
 """Input kinds and their channel counts; ``rgbd`` is ordered depth then RGB (GR-ConvNet's)."""
 
 INVALID_DEPTH = ("inpaint", "raise")
+
+ADAPTER_VERSION = 1
+"""Version of the adapter code (this module and :mod:`ecnn.experts.maps`). Bump it with any
+change that alters what an expert outputs for the same settings: it enters every expert's
+fingerprint, so cached outputs and gates made with the old code are not reused."""
 
 
 @dataclass

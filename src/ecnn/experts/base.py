@@ -24,6 +24,7 @@ from torch import nn
 
 from ecnn.data.sample import Sample
 from ecnn.errors import ConfigError
+from ecnn.experts import adapters
 from ecnn.experts.adapters import CHANNELS, ImageAdapter, NetworkInput, fill_invalid_depth
 from ecnn.experts.maps import GraspMaps, MapReadout
 from ecnn.grasp import GraspBatch
@@ -134,9 +135,11 @@ class Expert:
 
     @property
     def fingerprint(self) -> str:
-        """SHA-256 of the architecture name and config, the weight bytes and adapter settings."""
+        """SHA-256 of the architecture name and config, the weight bytes, the adapter settings
+        and the adapter code version (:data:`~ecnn.experts.adapters.ADAPTER_VERSION`)."""
         h = hashlib.sha256()
         head = {
+            "adapter_version": adapters.ADAPTER_VERSION,
             "name": self.name,
             "config": self.config,
             "input_adapter": self.input_adapter.settings(),
