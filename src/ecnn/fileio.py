@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
 import tempfile
@@ -43,6 +44,44 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         tmp_path.unlink(missing_ok=True)
 
 
+def temp_files(folder: str | Path) -> list[Path]:
+    """Temporary files that :func:`atomic_path` left in ``folder`` (a writer killed mid-write)."""
+    return sorted(p for p in Path(folder).glob(".*.tmp*") if p.is_file())
+
+
+class FolderLock:
+    """This process's exclusive lock on ``folder`` (a ``.lock`` file in it), until :meth:`release`.
+
+    One writer at a time: another process holding the lock raises :class:`DataError` naming the
+    folder. The operating system drops the lock when its holder dies, so a killed writer never
+    leaves a stale one. (POSIX record locks are per process: one process may take it twice.)
+    """
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        try:
+            self._fd: int | None = os.open(self.folder / ".lock", os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as e:
+            raise DataError(f"cannot lock: {e.strerror or e}", self.folder) from e
+        try:
+            fcntl.lockf(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            self.release()
+            raise DataError("another process is writing this folder", self.folder) from e
+
+    def release(self) -> None:
+        """Give the lock up (idempotent)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> FolderLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
 def write_bytes(path: str | Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically."""
     with atomic_path(path) as tmp:
@@ -61,6 +100,15 @@ def read_text(path: str | Path, error: type[DataError] = DataError) -> str:
         return p.read_text()
     except (OSError, UnicodeDecodeError) as e:
         raise error(f"cannot read file: {getattr(e, 'strerror', None) or e}", p) from e
+
+
+def read_bytes(path: str | Path, error: type[DataError] = DataError) -> bytes:
+    """A file's bytes; a missing or unreadable file raises ``error`` naming it."""
+    p = Path(path)
+    try:
+        return p.read_bytes()
+    except OSError as e:
+        raise error(f"cannot read file: {e.strerror or e}", p) from e
 
 
 def read_json(path: str | Path) -> Any:

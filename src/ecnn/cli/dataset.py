@@ -21,9 +21,31 @@ def _open(args: argparse.Namespace):
     return open_dataset(args.path, args.format, **options)
 
 
+def _completeness(c: dict[str, Any]) -> list[str]:
+    """Text lines of an ecnn folder's completeness check (what is missing or left over)."""
+    expected = "?" if c["scenes_expected"] is None else c["scenes_expected"]
+    lines = [
+        f"complete: {'yes' if c['complete'] else 'no'} "
+        f"({c['scenes_present']} scenes present, {expected} expected)"
+    ]
+    for key, what in (
+        ("scenes_missing", "expected scenes without a file"),
+        ("not_in_manifest", "scene files not in the manifest yet"),
+        ("files_missing", "manifest entries whose file is gone"),
+        ("temp_files", "orphan temporary files"),
+        ("checksum_mismatch", "scene files changed since written"),
+    ):
+        if c[key]:
+            shown = ", ".join(c[key][:10]) + (" ..." if len(c[key]) > 10 else "")
+            lines.append(f"incomplete: {len(c[key])} {what}: {shown}")
+    return lines
+
+
 def _info(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     doc = {"path": args.path, **dataset_info(_open(args)).to_dict()}
-    lines = [f"{k}: {v}" for k, v in doc.items() if k != "errors"]
+    lines = [f"{k}: {v}" for k, v in doc.items() if k not in ("errors", "completeness")]
+    if doc["completeness"] is not None:
+        lines += _completeness(doc["completeness"])
     lines += [f"error: {e}" for e in doc["errors"]]
     return doc, "\n".join(lines)
 

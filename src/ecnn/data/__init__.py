@@ -99,4 +99,5 @@ def dataset_info(dataset: GraspDataset) -> DatasetInfo:
         info.image_size = list(next(iter(sizes)))
     if isinstance(dataset, SceneStore):
         info.errors.extend(dataset.problems)
+        info.completeness = dataset.check()
     return info

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
 
 from ecnn.data.sample import Sample
+from ecnn.fileio import read_bytes
 
 
 @dataclass
@@ -21,6 +26,7 @@ class DatasetInfo:
     image_size: list[int] | None
     objects: int
     errors: list[str] = field(default_factory=list)
+    completeness: dict[str, Any] | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -48,6 +54,25 @@ class GraspDataset(ABC):
     @abstractmethod
     def load(self, index: int) -> Sample:
         """Load sample ``index``; bad files raise a :class:`~ecnn.errors.DataError`."""
+
+    @property
+    def options(self) -> dict[str, Any]:
+        """The loader's settings that change what a sample holds (none by default)."""
+        return {}
+
+    def sources(self, index: int) -> list[Path]:
+        """The files sample ``index`` is read from."""
+        raise NotImplementedError(f"{type(self).__name__} does not list the files of its samples")
+
+    def content_hash(self, index: int) -> str:
+        """SHA-256 of what sample ``index`` is made of: the names and bytes of its files and
+        the loader's format and options. Any change to a file gives another hash."""
+        h = hashlib.sha256(json.dumps([self.format, self.options], sort_keys=True).encode())
+        for path in self.sources(index):
+            data = read_bytes(path)
+            h.update(f"{path.name}\0{len(data)}\0".encode())
+            h.update(data)
+        return h.hexdigest()
 
     def __len__(self) -> int:
         return len(self.ids)

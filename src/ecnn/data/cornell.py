@@ -222,6 +222,13 @@ class CornellDataset(GraspDataset):
             raise LabelError("no positive rectangle (empty label file)", pos_path, 1)
         return pos.corners, neg.corners, pos.skipped + neg.skipped
 
+    def sources(self, index: int) -> list[Path]:
+        rgb_path = self._rgb[index]
+        stem = rgb_path.with_name(rgb_path.name[: -len("r.png")])
+        tiff, cloud = stem.with_name(stem.name + "d.tiff"), stem.with_suffix(".txt")
+        labels = [stem.with_name(stem.name + s) for s in ("cpos.txt", "cneg.txt")]
+        return [rgb_path, tiff if tiff.exists() else cloud, *(p for p in labels if p.exists())]
+
     def load(self, index: int) -> Sample:
         rgb_path = self._rgb[index]
         stem = rgb_path.with_name(rgb_path.name[: -len("r.png")])

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -101,6 +102,15 @@ class JacquardDataset(GraspDataset):
     def _file(self, index: int, suffix: str) -> Path:
         rgb = self._rgb[index]
         return rgb.with_name(rgb.name[: -len("RGB.png")] + suffix)
+
+    @property
+    def options(self) -> dict[str, Any]:
+        return {"depth": self.depth_kind, "size": self.size}
+
+    def sources(self, index: int) -> list[Path]:
+        files = [self._rgb[index], self._file(index, f"{self.depth_kind}_depth.tiff")]
+        files += [self._file(index, "mask.png"), self._file(index, "grasps.txt")]
+        return [p for p in files if p.exists()]
 
     def load(self, index: int) -> Sample:
         depth_path = self._file(index, f"{self.depth_kind}_depth.tiff")

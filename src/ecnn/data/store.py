@@ -3,21 +3,28 @@
 Layout::
 
     DIR/manifest.json        {"format": "ecnn-scenes", "version": 1, "meta": {...},
-                              "scenes": {scene_id: {"file", "object_id", "grasps", ...}}}
+                              "expected": [scene ids the writer was asked for],
+                              "scenes": {scene_id: {"file", "object_id", "grasps", ...,
+                                                    "sha256", "bytes"}}}
     DIR/scenes/<id>.npz      rgb, depth, [mask], grasps (N, 7), labels, positives, negatives,
                              info.<name> per-grasp arrays, header (JSON bytes: ids, camera, meta)
 
 Every file is written to a temporary name and renamed, so a reader never sees half a file. The
 manifest's index is a cache of what the scene files say: a scene file missing from it (a writer
-killed between two manifest updates) is indexed from its header on open. Arrays are read only
-when a sample is loaded, so a dataset larger than memory can be iterated. No pickle is involved.
+killed between two manifest updates) is indexed from its header on open. Scene files are
+deterministic (zip entries carry a fixed date), so the same sample gives the same bytes, and
+their SHA-256 keys the expert-output cache. Arrays are read only when a sample is loaded, so a
+dataset larger than memory can be iterated. No pickle is involved. One writer at a time
+(:class:`~ecnn.fileio.FolderLock`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import zipfile
+from collections.abc import Iterable
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -28,7 +35,7 @@ from ecnn.camera import Camera
 from ecnn.data.base import GraspDataset
 from ecnn.data.sample import Sample
 from ecnn.errors import DataError, FormatError
-from ecnn.fileio import atomic_path, read_json, write_json
+from ecnn.fileio import FolderLock, atomic_path, read_bytes, read_json, temp_files, write_json
 from ecnn.grasp import GraspBatch
 
 FORMAT = "ecnn-scenes"
@@ -72,6 +79,23 @@ def _entry(sample: Sample, file: str) -> dict[str, Any]:
         "positives": len(sample.rectangles("positives")),
         "negatives": len(sample.rectangles("negatives")),
     }
+
+
+def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """``np.savez_compressed``'s format with a fixed entry date: equal arrays, equal bytes."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, value in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            with zf.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
+    return buf.getvalue()
+
+
+def _content(data: bytes) -> dict[str, Any]:
+    """The manifest's record of a scene file's bytes (its SHA-256 keys cached expert outputs)."""
+    return {"sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data)}
 
 
 def _read_header(path: Path) -> dict[str, Any]:
@@ -118,6 +142,7 @@ def _reconcile(root: Path, index: dict[str, dict[str, Any]]) -> list[str]:
             "file": f"{SCENES}/{path.name}",
             "object_id": header.get("object_id"),
             **counts,
+            **_content(read_bytes(path)),
         }
     return problems
 
@@ -127,14 +152,36 @@ class SceneWriter:
 
     Use as a context manager; the manifest is rewritten atomically every ``flush_every`` scenes
     and on exit. Resuming a folder whose ``meta`` differs from the one given raises
-    :class:`FormatError` (the rerun would mix two different datasets).
+    :class:`FormatError` (the rerun would mix two different datasets). ``expected`` names the
+    scenes the job will write (``dataset info`` reports those missing). The writer holds the
+    folder's lock until exit, and removes the temporary files a killed writer left.
     """
 
-    def __init__(self, root: str | Path, meta: dict[str, Any] | None = None, flush_every: int = 25):
+    def __init__(
+        self,
+        root: str | Path,
+        meta: dict[str, Any] | None = None,
+        flush_every: int = 25,
+        expected: Iterable[str] = (),
+    ):
         self.root = Path(root)
         self.flush_every = flush_every
         self._pending = 0
         meta = dict(meta or {})
+        try:
+            (self.root / SCENES).mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise DataError(f"cannot create dataset folder: {e.strerror or e}", self.root) from e
+        self._lock = FolderLock(self.root)
+        try:
+            self._open(meta, expected)
+        except BaseException:
+            self._lock.release()
+            raise
+
+    def _open(self, meta: dict[str, Any], expected: Iterable[str]) -> None:
+        for tmp in temp_files(self.root) + temp_files(self.root / SCENES):
+            tmp.unlink(missing_ok=True)
         if (self.root / MANIFEST).exists():
             self.manifest = _read_manifest(self.root)
             if meta and self.manifest["meta"] != json.loads(json.dumps(meta)):
@@ -146,10 +193,9 @@ class SceneWriter:
             _reconcile(self.root, self.manifest["scenes"])
         else:
             self.manifest = {"format": FORMAT, "version": VERSION, "meta": meta, "scenes": {}}
-        try:
-            (self.root / SCENES).mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise DataError(f"cannot create dataset folder: {e.strerror or e}", self.root) from e
+        wanted = set(self.manifest.get("expected", [])) | set(expected)
+        if wanted:
+            self.manifest["expected"] = sorted(wanted)
         self.flush()
 
     def __contains__(self, scene_id: str) -> bool:
@@ -164,11 +210,10 @@ class SceneWriter:
             raise DataError(f"invalid scene id {sample.scene_id!r}", self.root)
         sample.validate(self.root / SCENES / sample.scene_id)
         file = f"{SCENES}/{sample.scene_id}.npz"
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **_encode(sample))
+        data = _npz_bytes(_encode(sample))
         with atomic_path(self.root / file) as tmp:
-            tmp.write_bytes(buf.getvalue())
-        self.manifest["scenes"][sample.scene_id] = _entry(sample, file)
+            tmp.write_bytes(data)
+        self.manifest["scenes"][sample.scene_id] = {**_entry(sample, file), **_content(data)}
         self._pending += 1
         if self._pending >= self.flush_every:
             self.flush()
@@ -187,7 +232,10 @@ class SceneWriter:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        self.flush()
+        try:
+            self.flush()
+        finally:
+            self._lock.release()
 
 
 class SceneStore(GraspDataset):
@@ -200,8 +248,12 @@ class SceneStore(GraspDataset):
         if not (self.root / MANIFEST).exists():
             raise FormatError(f"no {MANIFEST}: not an ecnn dataset folder", self.root)
         self.manifest = _read_manifest(self.root)
+        listed = set(self.manifest["scenes"])
         self.problems = _reconcile(self.root, self.manifest["scenes"])
         self._ids = sorted(self.manifest["scenes"])
+        self._unlisted = sorted(set(self._ids) - listed)
+        self._gone = sorted(listed - set(self._ids))
+        self._hashes: dict[int, str] = {}
 
     @property
     def meta(self) -> dict[str, Any]:
@@ -219,6 +271,52 @@ class SceneStore(GraspDataset):
     def entry(self, index: int) -> dict[str, Any]:
         """The manifest entry of sample ``index`` (file, object id, counts) without loading it."""
         return self.manifest["scenes"][self._ids[index]]
+
+    def sources(self, index: int) -> list[Path]:
+        return [self.root / self.entry(index)["file"]]
+
+    def content_hash(self, index: int) -> str:
+        """SHA-256 of the scene file, as recorded when it was written (else computed)."""
+        recorded = self.entry(index).get("sha256")
+        if recorded is not None:
+            return recorded
+        if index not in self._hashes:
+            self._hashes[index] = _content(read_bytes(self.sources(index)[0]))["sha256"]
+        return self._hashes[index]
+
+    def check(self) -> dict[str, Any]:
+        """What is incomplete in the folder (reads every scene file to check its SHA-256).
+
+        ``scenes_missing``: expected scenes without a file; ``not_in_manifest``: scene files
+        the manifest does not list yet (a writer killed between manifest updates);
+        ``files_missing``: listed scenes whose file is gone; ``temp_files``: what a writer
+        killed mid-write left; ``unreadable`` and ``checksum_mismatch``: scene files that are
+        damaged or were replaced after they were written.
+        """
+        expected = self.manifest.get("expected")
+        mismatch = []
+        for k, sid in enumerate(self._ids):
+            entry = self.entry(k)
+            try:
+                data = read_bytes(self.root / entry["file"])
+            except DataError as e:
+                mismatch.append(f"{sid}: {e.reason}")
+                continue
+            if entry.get("sha256") not in (None, _content(data)["sha256"]):
+                mismatch.append(sid)
+        temps = temp_files(self.root) + temp_files(self.root / SCENES)
+        doc = {
+            "scenes_expected": None if expected is None else len(expected),
+            "scenes_present": len(self._ids),
+            "scenes_missing": sorted(set(expected or ()) - set(self._ids)),
+            "not_in_manifest": self._unlisted,
+            "files_missing": self._gone,
+            "temp_files": [p.relative_to(self.root).as_posix() for p in temps],
+            "unreadable": list(self.problems),
+            "checksum_mismatch": mismatch,
+        }
+        doc["complete"] = not any(v for k, v in doc.items() if isinstance(v, list))
+        return doc
 
     def load(self, index: int) -> Sample:
         path = self.root / self.entry(index)["file"]

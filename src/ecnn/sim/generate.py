@@ -255,7 +255,7 @@ def generate(
         _check_reachable(ray_address)
     start = time.perf_counter()
     new: dict[str, Tally] = {}
-    with SceneWriter(out, job.meta(objects)) as writer:
+    with SceneWriter(out, job.meta(objects), expected=map(scene_id, range(scenes))) as writer:
         todo = [i for i in range(scenes) if scene_id(i) not in writer]
         source = (
             _run_local(job, todo, workers)
