@@ -56,3 +56,13 @@ def make_scene(scene_id: str = "s0", seed: int = 0, size: int = 64, n_grasps: in
         grasp_info={"analytic": rng.uniform(0, 1, n_grasps)},
         meta={"seed": seed},
     )
+
+
+def benchmark_module(name: str):
+    """Import ``benchmarks/<name>.py`` (tests run small versions of some benchmarks)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

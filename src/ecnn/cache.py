@@ -1,16 +1,24 @@
 """The expert-output cache: every expert's quality on every grasp of every scene, computed once.
 
-Outputs are keyed by (expert fingerprint, scene id, grasp index). New weights or adapter settings
-give a new fingerprint and so a recomputation, never a stale read. Layout::
+Outputs are keyed by content: (expert fingerprint, SHA-256 of the scene's files). New weights,
+adapter settings or adapter code give a new fingerprint, and a re-rendered or re-processed
+scene another hash, so a changed input is a miss and never a stale read. Layout::
 
-    CACHE/cache.json                       format, version, dataset fingerprint, experts seen
-    CACHE/<fingerprint>/chunks/<scene>.npy one float32 array per scene, written atomically
-    CACHE/<fingerprint>/outputs.npy        all scenes concatenated (written by ``compact``)
-    CACHE/<fingerprint>/index.json         scene -> [offset, count, grasp hash]
+    CACHE/cache.json           the one commit point: format, version, dataset, and per expert
+                               fingerprint {"name", "outputs": {scene hash: entry}}
+    CACHE/chunks/<sha256>.npy  immutable float32 arrays named by the SHA-256 of their bytes
 
-A build killed at any moment leaves complete chunk files only; opening the cache indexes them and
-a rerun computes the rest. Reads are memory-mapped from ``outputs.npy`` (or from the chunks of a
-cache that was not compacted yet).
+An entry is ``{"scene", "chunk", "offset", "count", "grasps", "sha256"}``: the scene id, the
+chunk file, where the scene's outputs lie in it, the hash of the grasps they score and the
+SHA-256 of the outputs' bytes. A build writes a new chunk, then renames ``cache.json`` over the
+old one, so a build killed at any moment leaves the last committed cache, complete, and orphan
+chunks at worst; a rerun computes the rest. At the end a build compacts the cache into one chunk
+in a canonical order (experts by fingerprint, scenes in dataset order), so an interrupted and
+resumed build ends byte-identical to an uninterrupted one.
+
+:meth:`ExpertCache.get` checks the length and SHA-256 of what it reads and raises
+:class:`CacheError` on a mismatch; :meth:`ExpertCache.build` drops such entries first and
+recomputes them. One builder at a time (:class:`~ecnn.fileio.FolderLock`); readers need no lock.
 """
 
 from __future__ import annotations
@@ -18,6 +26,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import io
+import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any, Protocol
@@ -26,12 +35,16 @@ import numpy as np
 
 from ecnn.data.base import GraspDataset
 from ecnn.data.sample import Sample
-from ecnn.errors import CacheError, DataError
-from ecnn.fileio import read_json, write_bytes, write_json
+from ecnn.errors import CacheError
+from ecnn.fileio import FolderLock, read_json, temp_files, write_bytes, write_json
 from ecnn.grasp import GraspBatch
 
 FORMAT = "ecnn-cache"
-VERSION = 1
+VERSION = 2
+MANIFEST = "cache.json"
+CHUNKS = "chunks"
+COMMIT_S = 2.0
+"""By default a build commits what it computed every this many seconds, and at its end."""
 
 
 class Scorer(Protocol):
@@ -51,182 +64,136 @@ def grasp_hash(grasps: GraspBatch) -> str:
 
 
 def dataset_fingerprint(dataset: GraspDataset) -> str:
-    """Hash of the dataset's scene ids and object ids (what a cache is built for)."""
+    """Hash of the dataset's scene ids and object ids (which dataset a cache is built for)."""
     h = hashlib.sha256()
     for sid, oid in zip(dataset.ids, dataset.object_ids, strict=True):
         h.update(f"{sid}\0{oid}\n".encode())
     return h.hexdigest()[:16]
 
 
-def _save_npy(path: Path, array: np.ndarray) -> None:
+def _sha(outputs: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(outputs, dtype=np.float32).tobytes()).hexdigest()
+
+
+def _npy_bytes(array: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.save(buf, np.ascontiguousarray(array, dtype=np.float32), allow_pickle=False)
-    write_bytes(path, buf.getvalue())
+    return buf.getvalue()
 
 
 class ExpertCache:
     """A cache folder for one dataset (see the module docstring).
 
-    Opening a folder made for another dataset raises :class:`CacheError` naming both.
+    Opening a folder made for another dataset (other scene or object ids) raises
+    :class:`CacheError` naming both; nothing is written before :meth:`build`.
     """
 
     def __init__(self, root: str | Path, dataset: GraspDataset):
         self.root = Path(root)
         self.dataset = dataset
         self.dataset_fp = dataset_fingerprint(dataset)
-        manifest_path = self.root / "cache.json"
-        if manifest_path.exists():
-            self.manifest = read_json(manifest_path)
-            if self.manifest.get("format") != FORMAT or self.manifest.get("version") != VERSION:
-                raise CacheError(f"{manifest_path}: not an {FORMAT} v{VERSION} cache")
-            if self.manifest["dataset"]["fingerprint"] != self.dataset_fp:
-                raise CacheError(
-                    f"{self.root} is a cache for dataset {self.manifest['dataset']['root']} "
-                    f"(fingerprint {self.manifest['dataset']['fingerprint']}), not for "
-                    f"{getattr(dataset, 'root', '?')} (fingerprint {self.dataset_fp})"
-                )
-        else:
-            self.manifest = {
+        self._positions = {sid: i for i, sid in enumerate(dataset.ids)}
+        self._hashes: list[str | None] = [None] * len(dataset)
+        self._chunks: dict[str, np.ndarray] = {}
+        self.manifest = self._read_manifest()
+
+    def _read_manifest(self) -> dict[str, Any]:
+        path = self.root / MANIFEST
+        if not path.exists():
+            return {
                 "format": FORMAT,
                 "version": VERSION,
                 "experts": {},
                 "dataset": {
-                    "root": str(Path(getattr(dataset, "root", ".")).resolve()),
+                    "root": str(Path(getattr(self.dataset, "root", ".")).resolve()),
                     "fingerprint": self.dataset_fp,
-                    "scenes": len(dataset),
+                    "scenes": len(self.dataset),
                 },
             }
-            write_json(manifest_path, self.manifest)
-        self._index: dict[str, dict[str, list[Any]]] = {}
-
-    # --- building ------------------------------------------------------------------------
-    def missing(self, fingerprint: str) -> list[int]:
-        """Dataset indices whose outputs for ``fingerprint`` are not cached yet."""
-        index = self.index(fingerprint)
-        return [i for i, sid in enumerate(self.dataset.ids) if sid not in index]
-
-    def write(
-        self, fingerprint: str, scene_id: str, grasps: GraspBatch, outputs: np.ndarray
-    ) -> None:
-        """Store one expert's outputs on one scene (atomically)."""
-        outputs = np.asarray(outputs, dtype=np.float32).reshape(-1)
-        if len(outputs) != len(grasps):
-            raise CacheError(f"{len(outputs)} outputs for {len(grasps)} grasps in {scene_id}")
-        chunk = self.root / fingerprint / "chunks" / f"{scene_id}.npy"
-        meta = chunk.with_suffix(".hash")
-        write_bytes(meta, grasp_hash(grasps).encode())
-        _save_npy(chunk, outputs)
-        self._index.pop(fingerprint, None)
-
-    def register(self, name: str, fingerprint: str) -> None:
-        """Record that ``fingerprint`` belongs to expert ``name`` (for ``cache info``)."""
-        if self.manifest["experts"].get(fingerprint) != name:
-            self.manifest["experts"][fingerprint] = name
-            write_json(self.root / "cache.json", self.manifest)
-
-    def build(
-        self,
-        experts: Sequence[Scorer],
-        progress: Callable[[Iterable], Iterable] = lambda it: it,
-        ray_address: str | None = None,
-        workers: int = 2,
-    ) -> dict[str, int]:
-        """Score every missing (expert, scene) pair; returns how many scenes each computed.
-
-        With ``ray_address`` the scenes are scored as Ray tasks (:func:`ecnn.distributed.ray_map`);
-        the experts are then rebuilt on the workers by name and weights
-        (:func:`expert_ref`), and the dataset and weight files must be readable there at the
-        same paths. Chunks are written here, as results arrive.
-        """
-        for e in experts:
-            self.register(e.name, e.fingerprint)
-        todo = sorted({i for e in experts for i in self.missing(e.fingerprint)})
-        computed = {e.name: 0 for e in experts}
-        if ray_address is None:
-            results: Iterable[tuple[str, GraspBatch, dict[str, np.ndarray]]] = (
-                _score_scene(self.dataset[i], experts, self._has_chunk) for i in todo
+        manifest = read_json(path)
+        if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+            raise CacheError(f"{path}: not an {FORMAT} manifest")
+        if manifest.get("version") != VERSION:
+            raise CacheError(
+                f"{path}: an {FORMAT} v{manifest.get('version')} cache; this ecnn reads v{VERSION} "
+                f"(older caches are keyed on scene ids and can be stale): delete {self.root} "
+                "and run `ecnn cache build`"
             )
-        else:
-            from ecnn.distributed import ray_map
+        if manifest["dataset"]["fingerprint"] != self.dataset_fp:
+            raise CacheError(
+                f"{self.root} is a cache for dataset {manifest['dataset']['root']} "
+                f"(fingerprint {manifest['dataset']['fingerprint']}), not for "
+                f"{getattr(self.dataset, 'root', '?')} (fingerprint {self.dataset_fp})"
+            )
+        return manifest
 
-            shared = ([expert_ref(e) for e in experts], str(self.manifest["dataset"]["root"]))
-            results = ray_map(_score_remote, shared, todo, ray_address, workers)
-        by_fp = {e.fingerprint: e.name for e in experts}
-        for scene_id, grasps, outputs in progress(results):
-            for fp, q in outputs.items():
-                if fp not in by_fp:
-                    raise CacheError(
-                        f"a Ray worker built expert fingerprint {fp}, expected one "
-                        f"of {sorted(by_fp)}: are the weights the same there?"
-                    )
-                if not self._has_chunk(fp, scene_id):
-                    self.write(fp, scene_id, grasps, q)
-                    computed[by_fp[fp]] += 1
-        for e in experts:
-            self.compact(e.fingerprint)
-        return computed
+    # --- keys ------------------------------------------------------------------------------
+    def scene_hash(self, index: int) -> str:
+        """The content key of dataset sample ``index`` (:meth:`GraspDataset.content_hash`)."""
+        key = self._hashes[index]
+        if key is None:
+            try:
+                key = self._hashes[index] = self.dataset.content_hash(index)
+            except NotImplementedError as e:
+                raise CacheError(f"cannot key a cache on this dataset: {e}") from e
+        return key
 
-    def _has_chunk(self, fingerprint: str, scene_id: str) -> bool:
-        return (self.root / fingerprint / "chunks" / f"{scene_id}.npy").exists()
+    def _outputs(self, fingerprint: str) -> dict[str, dict[str, Any]]:
+        return self.manifest["experts"].get(fingerprint, {}).get("outputs", {})
 
-    def compact(self, fingerprint: str) -> None:
-        """Concatenate the chunks into ``outputs.npy`` + ``index.json`` (atomically)."""
-        folder = self.root / fingerprint
-        index = self.index(fingerprint)
-        order = [sid for sid in self.dataset.ids if sid in index]
-        arrays = [self.get(fingerprint, sid) for sid in order]
-        offsets = np.cumsum([0] + [len(a) for a in arrays])
-        new_index = {
-            sid: [int(offsets[k]), len(arrays[k]), index[sid][2]] for k, sid in enumerate(order)
-        }
-        _save_npy(folder / "outputs.npy", np.concatenate(arrays) if arrays else np.zeros(0))
-        write_json(folder / "index.json", new_index)
-        self._index.pop(fingerprint, None)
+    def _entry(self, fingerprint: str, scene_id: str) -> dict[str, Any] | None:
+        if scene_id not in self._positions:
+            raise CacheError(f"{self.root}: scene {scene_id} is not in the dataset")
+        return self._outputs(fingerprint).get(self.scene_hash(self._positions[scene_id]))
 
-    # --- reading -------------------------------------------------------------------------
-    def index(self, fingerprint: str) -> dict[str, list[Any]]:
-        """scene id -> [offset or -1 for a chunk, count, grasp hash] for one fingerprint."""
-        if fingerprint in self._index:
-            return self._index[fingerprint]
-        folder = self.root / fingerprint
-        index: dict[str, list[Any]] = {}
-        if (folder / "index.json").exists() and (folder / "outputs.npy").exists():
-            index.update(read_json(folder / "index.json"))
-        for chunk in (folder / "chunks").glob("*.npy"):
-            sid = chunk.stem
-            hash_file = chunk.with_suffix(".hash")
-            if sid.startswith(".") or not hash_file.exists():
-                continue
-            if sid not in index:
-                index[sid] = [-1, -1, hash_file.read_text()]
-        self._index[fingerprint] = index
-        return index
+    def missing(self, fingerprint: str) -> list[int]:
+        """Dataset indices whose outputs for ``fingerprint`` are not cached (for their content)."""
+        outputs = self._outputs(fingerprint)
+        return [i for i in range(len(self.dataset)) if self.scene_hash(i) not in outputs]
+
+    # --- reading ---------------------------------------------------------------------------
+    def _chunk(self, name: str) -> np.ndarray:
+        if name not in self._chunks:
+            path = self.root / CHUNKS / name
+            try:
+                self._chunks[name] = np.load(path, mmap_mode="r", allow_pickle=False)
+            except (OSError, ValueError, EOFError) as e:
+                raise CacheError(
+                    f"{path}: unreadable cache chunk ({e}); run `ecnn cache build`"
+                ) from e
+        return self._chunks[name]
+
+    def _read(self, entry: dict[str, Any]) -> np.ndarray:
+        """The outputs an entry points to, after checking their length and SHA-256."""
+        chunk = self._chunk(entry["chunk"])
+        out = chunk[entry["offset"] : entry["offset"] + entry["count"]]
+        if chunk.ndim != 1 or len(out) != entry["count"] or _sha(out) != entry["sha256"]:
+            raise CacheError(
+                f"{self.root / CHUNKS / entry['chunk']}: outputs of scene {entry['scene']} fail "
+                f"their length or SHA-256 check (a damaged file); run `ecnn cache build`"
+            )
+        return out
 
     def get(self, fingerprint: str, scene_id: str, grasps: GraspBatch | None = None) -> np.ndarray:
-        """Cached outputs of one expert on one scene (memory-mapped, read-only).
+        """Cached outputs of one expert on one scene (memory-mapped, read-only, verified).
 
         With ``grasps`` given, their hash must equal the one the outputs were computed for.
         """
-        entry = self.index(fingerprint).get(scene_id)
+        entry = self._entry(fingerprint, scene_id)
         if entry is None:
-            name = self.manifest["experts"].get(fingerprint, "?")
+            name = self.manifest["experts"].get(fingerprint, {}).get("name", "?")
+            changed = any(e["scene"] == scene_id for e in self._outputs(fingerprint).values())
             raise CacheError(
-                f"{self.root}: no outputs of expert {name} ({fingerprint}) for "
-                f"scene {scene_id}; run `ecnn cache build`"
+                f"{self.root}: no outputs of expert {name} ({fingerprint[:12]}) for scene "
+                f"{scene_id}{' as its files are now (they changed)' if changed else ''}; "
+                "run `ecnn cache build`"
             )
-        if grasps is not None and grasp_hash(grasps) != entry[2]:
+        if grasps is not None and grasp_hash(grasps) != entry["grasps"]:
             raise CacheError(
                 f"{self.root}: scene {scene_id} has other grasps than the cached "
-                f"ones (hash {grasp_hash(grasps)} != {entry[2]}); rebuild the cache"
+                f"ones (hash {grasp_hash(grasps)} != {entry['grasps']}); rebuild the cache"
             )
-        folder = self.root / fingerprint
-        try:
-            if entry[0] >= 0:
-                all_out = np.load(folder / "outputs.npy", mmap_mode="r", allow_pickle=False)
-                return all_out[entry[0] : entry[0] + entry[1]]
-            return np.load(folder / "chunks" / f"{scene_id}.npy", mmap_mode="r", allow_pickle=False)
-        except (OSError, ValueError) as e:
-            raise DataError(f"unreadable cache file: {e}", folder) from e
+        return self._read(entry)
 
     def outputs(
         self, fingerprints: Sequence[str], scene_id: str, grasps: GraspBatch | None = None
@@ -234,31 +201,195 @@ class ExpertCache:
         """``(N, n)`` outputs of several experts on one scene."""
         return np.stack([np.asarray(self.get(f, scene_id, grasps)) for f in fingerprints], axis=1)
 
+    def verify(self) -> list[tuple[str, str]]:
+        """(fingerprint, scene hash) of every entry whose outputs fail their checks."""
+        bad = []
+        for fp, expert in self.manifest["experts"].items():
+            for key, entry in expert["outputs"].items():
+                try:
+                    self._read(entry)
+                except CacheError:
+                    bad.append((fp, key))
+        return bad
+
     def info(self) -> dict[str, Any]:
         """What ``ecnn cache info`` reports."""
+        keys = {self.scene_hash(i) for i in range(len(self.dataset))}
         experts = {}
-        for fp, name in self.manifest["experts"].items():
-            index = self.index(fp)
-            experts[name] = {
+        for fp, expert in self.manifest["experts"].items():
+            cached = sum(k in expert["outputs"] for k in keys)
+            experts[expert["name"]] = {
                 "fingerprint": fp,
-                "scenes": len(index),
-                "complete": len(index) == len(self.dataset),
+                "scenes": cached,
+                "complete": cached == len(keys),
+                "stale": len(expert["outputs"]) - cached,
             }
-        return {"root": str(self.root), "dataset": self.manifest["dataset"], "experts": experts}
+        chunks = sorted(p.name for p in (self.root / CHUNKS).glob("*.npy"))
+        used = _chunks_used(self.manifest["experts"])
+        return {
+            "root": str(self.root),
+            "dataset": self.manifest["dataset"],
+            "experts": experts,
+            "chunks": len(chunks),
+            "orphan_chunks": sum(c not in used for c in chunks),
+        }
+
+    # --- building --------------------------------------------------------------------------
+    def build(
+        self,
+        experts: Sequence[Scorer],
+        progress: Callable[[Iterable], Iterable] = lambda it: it,
+        ray_address: str | None = None,
+        workers: int = 2,
+        commit_s: float = COMMIT_S,
+    ) -> dict[str, int]:
+        """Score every missing (expert, scene) pair; returns how many scenes each computed.
+
+        Entries that fail their checks are dropped and recomputed; results are committed every
+        ``commit_s`` seconds (0: after every scene) and at the end. With ``ray_address`` the
+        scenes are scored as Ray tasks (:func:`ecnn.distributed.ray_map`); the experts are then
+        rebuilt on the workers by name and weights (:func:`expert_ref`), and the dataset and
+        weight files must be readable there at the same paths. Results are committed here.
+        """
+        self.root.mkdir(parents=True, exist_ok=True)
+        with FolderLock(self.root):
+            self._reload()
+            for e in experts:
+                self.manifest["experts"].setdefault(e.fingerprint, {"outputs": {}})
+                self.manifest["experts"][e.fingerprint]["name"] = e.name
+            computed = self._score_missing(experts, progress, ray_address, workers, commit_s)
+            self._compact()
+        return computed
+
+    def _score_missing(
+        self,
+        experts: Sequence[Scorer],
+        progress: Callable[[Iterable], Iterable],
+        ray_address: str | None,
+        workers: int,
+        commit_s: float,
+    ) -> dict[str, int]:
+        todo = sorted({i for e in experts for i in self.missing(e.fingerprint)})
+        if ray_address is None:
+            results: Iterable[tuple[str, GraspBatch, dict[str, np.ndarray]]] = (
+                _score_scene(self.dataset[i], [e for e in experts if self._lacks(e, i)])
+                for i in todo
+            )
+        else:
+            from ecnn.distributed import ray_map
+
+            shared = ([expert_ref(e) for e in experts], str(self.manifest["dataset"]["root"]))
+            results = ray_map(_score_remote, shared, todo, ray_address, workers)
+        by_fp = {e.fingerprint: e.name for e in experts}
+        computed = {e.name: 0 for e in experts}
+        pending: list[tuple[str, int, GraspBatch, np.ndarray]] = []
+        last = time.monotonic()
+        for scene_id, grasps, outputs in progress(results):
+            index = self._positions[scene_id]
+            for fp, q in outputs.items():
+                if fp not in by_fp:
+                    raise CacheError(
+                        f"a Ray worker built expert fingerprint {fp}, expected one "
+                        f"of {sorted(by_fp)}: are the weights the same there?"
+                    )
+                q = np.asarray(q, dtype=np.float32).reshape(-1)
+                if len(q) != len(grasps):
+                    raise CacheError(f"{len(q)} outputs for {len(grasps)} grasps in {scene_id}")
+                if self.scene_hash(index) not in self._outputs(fp):
+                    pending.append((fp, index, grasps, q))
+                    computed[by_fp[fp]] += 1
+            if time.monotonic() - last >= commit_s:
+                self._commit(pending)
+                pending, last = [], time.monotonic()
+        self._commit(pending)
+        return computed
+
+    def _lacks(self, expert: Scorer, index: int) -> bool:
+        return self.scene_hash(index) not in self._outputs(expert.fingerprint)
+
+    def _commit(self, results: Sequence[tuple[str, int, GraspBatch, np.ndarray]]) -> None:
+        """Write one chunk with ``results`` (fingerprint, index, grasps, outputs), then rename
+        the manifest that points to it over the old one."""
+        if not results:
+            return
+        name = self._write_chunk(np.concatenate([q for _, _, _, q in results]))
+        offset = 0
+        for fp, index, grasps, q in results:
+            self.manifest["experts"][fp]["outputs"][self.scene_hash(index)] = {
+                "scene": self.dataset.ids[index],
+                "chunk": name,
+                "offset": offset,
+                "count": len(q),
+                "grasps": grasp_hash(grasps),
+                "sha256": _sha(q),
+            }
+            offset += len(q)
+        write_json(self.root / MANIFEST, self.manifest)
+
+    def _write_chunk(self, outputs: np.ndarray) -> str:
+        """Write ``outputs`` as a chunk named by its SHA-256 (unless it is there intact)."""
+        data = _npy_bytes(outputs)
+        name = f"{hashlib.sha256(data).hexdigest()}.npy"
+        path = self.root / CHUNKS / name
+        if not path.is_file() or hashlib.sha256(path.read_bytes()).hexdigest() != name[:-4]:
+            write_bytes(path, data)
+            self._chunks.pop(name, None)
+        return name
+
+    def compact(self) -> None:
+        """Rewrite the cache as one chunk in canonical order, dropping entries of scenes no
+        longer in the dataset and unreferenced files (what :meth:`build` does at its end)."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        with FolderLock(self.root):
+            self._reload()
+            self._compact()
+
+    def _reload(self) -> None:
+        """Re-read the manifest (another build may have committed) and drop damaged entries."""
+        self.manifest = self._read_manifest()
+        self._chunks.clear()
+        for fp, key in self.verify():
+            del self.manifest["experts"][fp]["outputs"][key]
+
+    def _compact(self) -> None:
+        keys = list(dict.fromkeys(self.scene_hash(i) for i in range(len(self.dataset))))
+        arrays, layout = [], []
+        for fp in sorted(self.manifest["experts"]):
+            outputs = self.manifest["experts"][fp]["outputs"]
+            for key in (k for k in keys if k in outputs):
+                arrays.append(np.asarray(self._read(outputs[key])))
+                layout.append((fp, key))
+        experts = {
+            fp: {"name": x["name"], "outputs": {}} for fp, x in self.manifest["experts"].items()
+        }
+        if arrays:
+            name = self._write_chunk(np.concatenate(arrays))
+            offset = 0
+            for (fp, key), q in zip(layout, arrays, strict=True):
+                old = self.manifest["experts"][fp]["outputs"][key]
+                experts[fp]["outputs"][key] = {**old, "chunk": name, "offset": offset}
+                offset += len(q)
+        manifest = {**self.manifest, "experts": experts}
+        if manifest != self.manifest or not (self.root / MANIFEST).exists():
+            self.manifest = manifest
+            write_json(self.root / MANIFEST, manifest)
+        used = _chunks_used(experts)
+        chunks = self.root / CHUNKS
+        for path in [*chunks.glob("*.npy"), *temp_files(chunks), *temp_files(self.root)]:
+            if path.name not in used:
+                path.unlink(missing_ok=True)
+                self._chunks.pop(path.name, None)
+
+
+def _chunks_used(experts: dict[str, dict[str, Any]]) -> set[str]:
+    return {e["chunk"] for x in experts.values() for e in x["outputs"].values()}
 
 
 def _score_scene(
-    sample: Sample,
-    experts: Sequence[Scorer],
-    has_chunk: Callable[[str, str], bool] = lambda fp, sid: False,
+    sample: Sample, experts: Sequence[Scorer]
 ) -> tuple[str, GraspBatch, dict[str, np.ndarray]]:
     grasps, _ = sample.labelled_grasps()
-    outputs = {
-        e.fingerprint: e.score(sample, grasps)
-        for e in experts
-        if not has_chunk(e.fingerprint, sample.scene_id)
-    }
-    return sample.scene_id, grasps, outputs
+    return sample.scene_id, grasps, {e.fingerprint: e.score(sample, grasps) for e in experts}
 
 
 def expert_ref(expert: Any) -> tuple[str, str | None]:

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
 import pytest
 
+from ecnn.cli import main
 from ecnn.data.sample import Sample
 from ecnn.data.store import MANIFEST, SceneStore, SceneWriter
 from ecnn.errors import DataError, FormatError, ImageError
@@ -98,3 +100,40 @@ def test_unwritable_folder_is_a_clear_error(tmp_path):
     blocker.write_text("x")
     with pytest.raises(DataError, match="file"):
         SceneWriter(blocker / "ds")
+
+
+def test_scene_files_are_deterministic_and_hashed_in_the_manifest(tmp_path):
+    for root in (tmp_path / "a", tmp_path / "b"):
+        with SceneWriter(root) as w:
+            w.write(make_scene("s000"))
+    a, b = (p / "scenes" / "s000.npz" for p in (tmp_path / "a", tmp_path / "b"))
+    assert a.read_bytes() == b.read_bytes()
+    entry = SceneStore(tmp_path / "a").entry(0)
+    assert entry["sha256"] == hashlib.sha256(a.read_bytes()).hexdigest()
+    assert entry["bytes"] == a.stat().st_size
+    assert SceneStore(tmp_path / "a").content_hash(0) == entry["sha256"]
+
+
+def test_dataset_info_says_what_a_half_written_folder_lacks(tmp_path, capsys):
+    root = tmp_path / "ds"
+    w = SceneWriter(root, expected=["s000", "s001", "s002"], flush_every=100)
+    w.write(make_scene("s000"))  # then killed: the manifest does not list s000 yet
+    (root / "scenes" / ".s001.npz.x1y2.tmp.npz").write_bytes(b"half a scene")
+    assert main(["dataset", "info", str(root), "--json"]) == 0
+    check = json.loads(capsys.readouterr().out)["completeness"]
+    assert check["complete"] is False
+    assert (check["scenes_expected"], check["scenes_present"]) == (3, 1)
+    assert check["scenes_missing"] == ["s001", "s002"] and check["not_in_manifest"] == ["s000"]
+    assert check["temp_files"] == ["scenes/.s001.npz.x1y2.tmp.npz"]
+    assert main(["dataset", "info", str(root)]) == 0
+    text = capsys.readouterr().out
+    assert "complete: no (1 scenes present, 3 expected)" in text
+    assert "2 expected scenes without a file: s001, s002" in text
+    assert "1 orphan temporary files" in text
+    w.__exit__(None, None, None)
+    with SceneWriter(root, expected=["s000", "s001", "s002"]) as w:  # the resumed run
+        for sid in ("s001", "s002"):
+            w.write(make_scene(sid))
+    assert SceneStore(root).check()["complete"]
+    (root / "scenes" / "s002.npz").write_bytes((root / "scenes" / "s001.npz").read_bytes())
+    assert SceneStore(root).check()["checksum_mismatch"] == ["s002"]

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from ecnn.cache import COMMIT_S
 from ecnn.cli.common import add_command
 
 DEFAULT_EXPERTS = "ggcnn,ggcnn-rgb,gqcnn,grconvnet"
@@ -33,6 +34,7 @@ def _build(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         lambda it: tqdm(it, total=todo, desc="cache", disable=None),
         ray_address=args.ray,
         workers=args.workers,
+        commit_s=args.commit_every,
     )
     doc = {**cache.info(), "computed": computed}
     text = "\n".join(
@@ -52,8 +54,11 @@ def _info(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     text = "\n".join(
         f"{name}: {v['scenes']} scenes, fingerprint {v['fingerprint'][:12]}, "
         f"{'complete' if v['complete'] else 'incomplete'}"
+        + (f", {v['stale']} stale entries" if v["stale"] else "")
         for name, v in doc["experts"].items()
     )
+    if doc["orphan_chunks"]:
+        text += f"\n{doc['orphan_chunks']} orphan chunk files (removed by the next build)"
     return doc, text or "empty cache"
 
 
@@ -77,6 +82,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="score as Ray tasks on this cluster ('local' starts one)",
     )
     p.add_argument("--workers", type=int, default=2, help="Ray tasks in flight / 2 (default 2)")
+    p.add_argument(
+        "--commit-every",
+        type=float,
+        default=COMMIT_S,
+        metavar="SECONDS",
+        help=f"commit what was computed this often (default {COMMIT_S:g}; 0: every scene)",
+    )
     p = add_command(cmds, "info", _info, "what the cache holds")
     p.add_argument("--cache", required=True, help="cache folder")
     p.add_argument("--data", default=None, help="dataset folder (default: the one it was made for)")
