@@ -1,7 +1,7 @@
 """Kills mid-write: SIGKILL at seeded random moments, resume, compare with an uninterrupted run.
 
-Two writers are tested: ``ecnn sim generate`` (a dataset folder) and ``ecnn cache build`` (an
-expert-output cache, random-init GG-CNN and GQ-CNN, committing after every scene). Each is first
+Two writers are tested: ``ecnn sim generate`` (a dataset folder) and ``ecnn cache build`` (the
+four experts with random-init weights on that dataset, committing after every scene). Each is first
 run uninterrupted (the reference, timing it from its first write, when its folder appears, to its
 exit); then each kill run starts the same command in a fresh folder and, from its first write,
 sends SIGKILL to its process group after a delay drawn uniformly from ``[0, 0.9]`` x that time;
@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from ecnn.cache import ExpertCache
+from ecnn.cli.cache import DEFAULT_EXPERTS
 from ecnn.data.store import SceneStore
 from ecnn.errors import EcnnError
 from ecnn.fileio import temp_files
@@ -177,7 +178,7 @@ def main() -> None:
             args.seed,
         )
         data = work / "generate" / "reference"
-        build = [*ECNN, "cache", "build", "--data", str(data), "--experts", "ggcnn,gqcnn"]
+        build = [*ECNN, "cache", "build", "--data", str(data), "--experts", DEFAULT_EXPERTS]
         build += ["--weights", "random", "--commit-every", "0", "--cache"]
         cache = kill_and_resume(
             lambda folder: [*build, str(folder)],
