@@ -162,6 +162,15 @@ def test_cache_for_another_dataset_an_old_format_or_other_grasps_is_refused(tmp_
     (tmp_path / "v1" / "cache.json").write_text(json.dumps({"format": "ecnn-cache", "version": 1}))
     with pytest.raises(CacheError, match="v1 cache.*delete"):
         ExpertCache(tmp_path / "v1", ds)
+    manifest = json.loads((tmp_path / "cache" / "cache.json").read_text())
+    (entry,) = [e for x in manifest["experts"].values() for e in x["outputs"].values()][:1]
+    entry["chunk"] = "../../elsewhere.npy"
+    (tmp_path / "cache" / "cache.json").write_text(json.dumps(manifest))
+    with pytest.raises(CacheError, match="malformed manifest"):
+        ExpertCache(tmp_path / "cache", ds)
+    (tmp_path / "cache" / "cache.json").write_text('{"format": "ecnn-cache", "vers')
+    with pytest.raises(DataError, match="invalid JSON"):
+        ExpertCache(tmp_path / "cache", ds)
 
 
 def test_one_builder_at_a_time(tmp_path):

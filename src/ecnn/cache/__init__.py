@@ -23,62 +23,43 @@ recomputes them. One builder at a time (:class:`~ecnn.fileio.FolderLock`); reade
 
 from __future__ import annotations
 
-import functools
 import hashlib
-import io
 import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
+from ecnn.cache.layout import (
+    CHUNKS,
+    FORMAT,
+    MANIFEST,
+    VERSION,
+    chunks_used,
+    dataset_fingerprint,
+    grasp_hash,
+    npy_bytes,
+    output_sha,
+    well_formed,
+)
+from ecnn.cache.scoring import Scorer, expert_ref, score_remote, score_scene
 from ecnn.data.base import GraspDataset
-from ecnn.data.sample import Sample
 from ecnn.errors import CacheError
 from ecnn.fileio import FolderLock, read_json, temp_files, write_bytes, write_json
 from ecnn.grasp import GraspBatch
 
-FORMAT = "ecnn-cache"
-VERSION = 2
-MANIFEST = "cache.json"
-CHUNKS = "chunks"
+__all__ = [
+    "COMMIT_S",
+    "ExpertCache",
+    "Scorer",
+    "dataset_fingerprint",
+    "expert_ref",
+    "grasp_hash",
+]
+
 COMMIT_S = 2.0
 """By default a build commits what it computed every this many seconds, and at its end."""
-
-
-class Scorer(Protocol):
-    """What the cache needs of an expert."""
-
-    name: str
-
-    @property
-    def fingerprint(self) -> str: ...
-
-    def score(self, observation: Sample, grasps: GraspBatch) -> np.ndarray: ...
-
-
-def grasp_hash(grasps: GraspBatch) -> str:
-    """A short hash of a scene's grasp array: a changed grasp set is never read from the cache."""
-    return hashlib.sha256(np.ascontiguousarray(grasps.data[:, :5]).tobytes()).hexdigest()[:16]
-
-
-def dataset_fingerprint(dataset: GraspDataset) -> str:
-    """Hash of the dataset's scene ids and object ids (which dataset a cache is built for)."""
-    h = hashlib.sha256()
-    for sid, oid in zip(dataset.ids, dataset.object_ids, strict=True):
-        h.update(f"{sid}\0{oid}\n".encode())
-    return h.hexdigest()[:16]
-
-
-def _sha(outputs: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(outputs, dtype=np.float32).tobytes()).hexdigest()
-
-
-def _npy_bytes(array: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    np.save(buf, np.ascontiguousarray(array, dtype=np.float32), allow_pickle=False)
-    return buf.getvalue()
 
 
 class ExpertCache:
@@ -113,6 +94,8 @@ class ExpertCache:
         manifest = read_json(path)
         if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
             raise CacheError(f"{path}: not an {FORMAT} manifest")
+        if manifest.get("version") == VERSION and not well_formed(manifest):
+            raise CacheError(f"{path}: malformed manifest; delete {self.root} and rebuild")
         if manifest.get("version") != VERSION:
             raise CacheError(
                 f"{path}: an {FORMAT} v{manifest.get('version')} cache; this ecnn reads v{VERSION} "
@@ -148,8 +131,7 @@ class ExpertCache:
 
     def missing(self, fingerprint: str) -> list[int]:
         """Dataset indices whose outputs for ``fingerprint`` are not cached (for their content)."""
-        outputs = self._outputs(fingerprint)
-        return [i for i in range(len(self.dataset)) if self.scene_hash(i) not in outputs]
+        return [i for i in range(len(self.dataset)) if self._lacks(fingerprint, i)]
 
     # --- reading ---------------------------------------------------------------------------
     def _chunk(self, name: str) -> np.ndarray:
@@ -167,7 +149,7 @@ class ExpertCache:
         """The outputs an entry points to, after checking their length and SHA-256."""
         chunk = self._chunk(entry["chunk"])
         out = chunk[entry["offset"] : entry["offset"] + entry["count"]]
-        if chunk.ndim != 1 or len(out) != entry["count"] or _sha(out) != entry["sha256"]:
+        if chunk.ndim != 1 or len(out) != entry["count"] or output_sha(out) != entry["sha256"]:
             raise CacheError(
                 f"{self.root / CHUNKS / entry['chunk']}: outputs of scene {entry['scene']} fail "
                 f"their length or SHA-256 check (a damaged file); run `ecnn cache build`"
@@ -225,7 +207,7 @@ class ExpertCache:
                 "stale": len(expert["outputs"]) - cached,
             }
         chunks = sorted(p.name for p in (self.root / CHUNKS).glob("*.npy"))
-        used = _chunks_used(self.manifest["experts"])
+        used = chunks_used(self.manifest["experts"])
         return {
             "root": str(self.root),
             "dataset": self.manifest["dataset"],
@@ -272,14 +254,14 @@ class ExpertCache:
         todo = sorted({i for e in experts for i in self.missing(e.fingerprint)})
         if ray_address is None:
             results: Iterable[tuple[str, GraspBatch, dict[str, np.ndarray]]] = (
-                _score_scene(self.dataset[i], [e for e in experts if self._lacks(e, i)])
+                score_scene(self.dataset[i], [e for e in experts if self._lacks(e.fingerprint, i)])
                 for i in todo
             )
         else:
             from ecnn.distributed import ray_map
 
             shared = ([expert_ref(e) for e in experts], str(self.manifest["dataset"]["root"]))
-            results = ray_map(_score_remote, shared, todo, ray_address, workers)
+            results = ray_map(score_remote, shared, todo, ray_address, workers)
         by_fp = {e.fingerprint: e.name for e in experts}
         computed = {e.name: 0 for e in experts}
         pending: list[tuple[str, int, GraspBatch, np.ndarray]] = []
@@ -295,7 +277,7 @@ class ExpertCache:
                 q = np.asarray(q, dtype=np.float32).reshape(-1)
                 if len(q) != len(grasps):
                     raise CacheError(f"{len(q)} outputs for {len(grasps)} grasps in {scene_id}")
-                if self.scene_hash(index) not in self._outputs(fp):
+                if self._lacks(fp, index):
                     pending.append((fp, index, grasps, q))
                     computed[by_fp[fp]] += 1
             if time.monotonic() - last >= commit_s:
@@ -304,8 +286,8 @@ class ExpertCache:
         self._commit(pending)
         return computed
 
-    def _lacks(self, expert: Scorer, index: int) -> bool:
-        return self.scene_hash(index) not in self._outputs(expert.fingerprint)
+    def _lacks(self, fingerprint: str, index: int) -> bool:
+        return self.scene_hash(index) not in self._outputs(fingerprint)
 
     def _commit(self, results: Sequence[tuple[str, int, GraspBatch, np.ndarray]]) -> None:
         """Write one chunk with ``results`` (fingerprint, index, grasps, outputs), then rename
@@ -321,14 +303,14 @@ class ExpertCache:
                 "offset": offset,
                 "count": len(q),
                 "grasps": grasp_hash(grasps),
-                "sha256": _sha(q),
+                "sha256": output_sha(q),
             }
             offset += len(q)
         write_json(self.root / MANIFEST, self.manifest)
 
     def _write_chunk(self, outputs: np.ndarray) -> str:
         """Write ``outputs`` as a chunk named by its SHA-256 (unless it is there intact)."""
-        data = _npy_bytes(outputs)
+        data = npy_bytes(outputs)
         name = f"{hashlib.sha256(data).hexdigest()}.npy"
         path = self.root / CHUNKS / name
         if not path.is_file() or hashlib.sha256(path.read_bytes()).hexdigest() != name[:-4]:
@@ -373,46 +355,9 @@ class ExpertCache:
         if manifest != self.manifest or not (self.root / MANIFEST).exists():
             self.manifest = manifest
             write_json(self.root / MANIFEST, manifest)
-        used = _chunks_used(experts)
+        used = chunks_used(experts)
         chunks = self.root / CHUNKS
         for path in [*chunks.glob("*.npy"), *temp_files(chunks), *temp_files(self.root)]:
             if path.name not in used:
                 path.unlink(missing_ok=True)
                 self._chunks.pop(path.name, None)
-
-
-def _chunks_used(experts: dict[str, dict[str, Any]]) -> set[str]:
-    return {e["chunk"] for x in experts.values() for e in x["outputs"].values()}
-
-
-def _score_scene(
-    sample: Sample, experts: Sequence[Scorer]
-) -> tuple[str, GraspBatch, dict[str, np.ndarray]]:
-    grasps, _ = sample.labelled_grasps()
-    return sample.scene_id, grasps, {e.fingerprint: e.score(sample, grasps) for e in experts}
-
-
-def expert_ref(expert: Any) -> tuple[str, str | None]:
-    """(name, weights) that rebuild an expert elsewhere: a bundled tag, else the file path."""
-    from ecnn.experts import bundled_weights
-
-    w = expert.weights
-    if w is None:
-        return expert.name, None
-    return expert.name, w.tag if w.tag in bundled_weights(expert.name) else str(w.file.resolve())
-
-
-@functools.lru_cache(maxsize=4)
-def _remote_experts(refs: tuple[tuple[str, str | None], ...]) -> list[Any]:
-    from ecnn.experts import create
-
-    return [create(name, weights=weights) for name, weights in refs]
-
-
-def _score_remote(
-    shared: tuple[list[tuple[str, str | None]], str], index: int
-) -> tuple[str, GraspBatch, dict[str, np.ndarray]]:
-    from ecnn.data import open_dataset
-
-    refs, root = shared
-    return _score_scene(open_dataset(root)[index], _remote_experts(tuple(refs)))
