@@ -51,3 +51,7 @@ class UnsafePickleError(WeightsError):
 
 class CacheError(EcnnError):
     """An expert-output cache does not match the dataset, the experts or the grasps asked for."""
+
+
+class OverlapError(ConfigError):
+    """A test set shares objects with a model's training or validation objects (a leak)."""

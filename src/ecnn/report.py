@@ -6,7 +6,7 @@ import html
 from pathlib import Path
 from typing import Any
 
-from ecnn.evaluate.run import table
+from ecnn.evaluate.run import table, usage_table
 from ecnn.fileio import write_bytes
 from ecnn.trial import markdown
 
@@ -36,21 +36,36 @@ def _markdown(result: dict[str, Any], figures: list[Path]) -> str:
         "",
         "## Grasp classification accuracy (paper Fig. 3)",
         "",
-        f"{ev['grasps']} labelled grasps in {ev['scenes']} test scenes "
-        f"({ev['positives']} successes); 95 % bootstrap intervals over scenes; best "
-        f"single expert: {ev['best_expert']}.",
+        f"{ev['grasps']} labelled grasps in {ev['scenes']} test scenes of {ev['objects']} "
+        f"objects ({ev['positives']} successes); {ev['interval']}. The last column is the "
+        "paired difference in accuracy from the best expert (same resampled objects). The oracle "
+        "counts a grasp as right when any calibrated expert is; the oracle of {best expert, "
+        "always-fail} is what an expert that never says success adds to the best one, so only "
+        "the oracle's excess over it is headroom a gate could win.",
         "",
         table(ev),
         "",
     ]
+    if any("gate_usage" in r for r in ev["rows"]):
+        lines += [
+            "## Gate usage",
+            "",
+            "Mean weight of each expert on the test grasps (share of grasps on which it has the "
+            "largest weight), mean weight entropy in nats (the maximum is a uniform gate), and "
+            "the test scenes whose grasps do not all have the same top expert.",
+            "",
+            usage_table(ev),
+            "",
+        ]
     if ev.get("detection"):
         det = ", ".join(f"{k} {v:.3f}" for k, v in ev["detection"].items())
         lines += [f"IoU detection accuracy (top-1 proposal): {det}.", ""]
     lines += [
         "## Panda grasp trials (paper Table I)",
         "",
-        f"{tr['trials_per_object']} scenes per object, the same scene and candidates for "
-        "every policy; best policy per row in bold.",
+        f"{tr['trials_per_object']} scenes per object ({tr['trials_per_policy']} trials per "
+        "policy), the same scene and candidates for every policy; best policy per row in bold; "
+        "95 % Wilson intervals; McNemar p-value (discordant scenes policy:best expert).",
         "",
         markdown(tr),
         "",

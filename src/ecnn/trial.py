@@ -18,6 +18,8 @@ import numpy as np
 
 from ecnn.ensemble import Ensemble
 from ecnn.errors import ConfigError
+from ecnn.evaluate.metrics import mcnemar
+from ecnn.evaluate.provenance import footnotes, mark, row_flags
 from ecnn.sim.arm import PandaArm
 from ecnn.sim.hand import FloatingHand
 from ecnn.sim.objects import parse_objects
@@ -68,8 +70,12 @@ def run_trials(
     policies: Sequence[str],
     settings: TrialSettings,
     progress: Callable[[Iterable], Iterable] = lambda x: x,
+    chosen: str | None = None,
+    leak: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Run every policy on every scene; returns per-object counts, totals and each trial."""
+    """Run every policy on every scene; returns per-policy totals, per-object results, each
+    trial and the McNemar tests against the best expert (``chosen``, picked on validation, or
+    else the expert with the most successes; see :func:`summarize`)."""
     if settings.robot not in ROBOTS:
         raise ConfigError(f"--arm must be one of {ROBOTS}, got {settings.robot!r}")
     if settings.poses < 1 or settings.repeats < 1:
@@ -115,60 +121,135 @@ def run_trials(
                 )
             if hasattr(robot, "close"):
                 robot.close()
-    return summarize(trials, list(scorers), [o.object_id for o in objects], settings)
+    return summarize(
+        trials,
+        list(scorers),
+        [o.object_id for o in objects],
+        settings,
+        experts=base.names,
+        chosen=chosen,
+        leak=leak,
+    )
+
+
+def best_expert(
+    result: dict[str, Any], experts: Sequence[str], chosen: str | None = None
+) -> tuple[str, str]:
+    """The best expert and where it was picked: ``chosen`` (from the gates' validation objects)
+    when given, otherwise the expert with the most trial successes (marked ``trials``)."""
+    if chosen is not None:
+        return chosen, "gate-validation"
+    policies = result["policies"]
+    return max(experts, key=lambda n: policies[n]["success"]), "trials"
 
 
 def summarize(
-    trials: list[dict[str, Any]], policies: list[str], objects: list[str], settings: TrialSettings
+    trials: list[dict[str, Any]],
+    policies: list[str],
+    objects: list[str],
+    settings: TrialSettings,
+    experts: Sequence[str] = (),
+    chosen: str | None = None,
+    leak: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Successes per object and policy, totals, and the best policy of each row."""
-    table: dict[str, dict[str, int]] = {o: dict.fromkeys(policies, 0) for o in objects}
-    for t in trials:
-        table[t["object"]][t["policy"]] += t["outcome"] == Outcome.SUCCESS.name.lower()
+    """Per policy successes, trials, invalid trials and the Wilson interval; per object each
+    trial's success in scene order; an exact McNemar test of every other policy against the
+    best expert (``experts`` among the policies) on the paired scenes. With ``leak`` (see
+    :func:`~ecnn.evaluate.provenance.leak_check`) each policy carries its provenance flags."""
     per_object = settings.poses * settings.repeats
-    totals = {p: sum(row[p] for row in table.values()) for p in policies}
-    n = per_object * len(objects)
-    return {
-        "success_rate": {
-            p: dict(zip(("value", "low", "high"), wilson(k, n), strict=True))
-            for p, k in totals.items()
-        },
+    success = Outcome.SUCCESS.name.lower()
+    invalid = Outcome.INVALID.name.lower()
+    results = {o: {p: [False] * per_object for p in policies} for o in objects}
+    out: dict[str, Any] = {"policies": {}}
+    for t in trials:
+        results[t["object"]][t["policy"]][t["pose"]] = t["outcome"] == success
+    for p in policies:
+        mine = [t for t in trials if t["policy"] == p]
+        k = sum(t["outcome"] == success for t in mine)
+        rate, low, high = wilson(k, len(mine))
+        out["policies"][p] = {
+            "success": k,
+            "trials": len(mine),
+            "invalid": sum(t["outcome"] == invalid for t in mine),
+            "rate": rate,
+            "rate_ci": [low, high],
+        }
+        if leak is not None:
+            depends = [p] if p in experts else [*experts, p]
+            out["policies"][p] |= row_flags(leak, depends)
+    out["objects"] = [{"object": o, "results": results[o]} for o in objects]
+    candidates = [p for p in policies if p in experts]
+    if candidates:
+        best, where = best_expert(out, candidates, chosen if chosen in candidates else None)
+        paired = {p: [r for o in objects for r in results[o][p]] for p in policies}
+        for p in policies:
+            if p != best:
+                test = mcnemar(paired[p], paired[best])
+                out["policies"][p]["mcnemar_vs_best_expert"] = test
+        out |= {"best_expert": best, "best_expert_selected_on": where}
+    out |= {
         "settings": settings.__dict__,
-        "policies": policies,
         "trials_per_object": per_object,
-        "table": table,
-        "totals": totals,
         "trials_per_policy": per_object * len(objects),
-        "best": {
-            o: [p for p in policies if row[p] == max(row.values())] for o, row in table.items()
-        },
         "trials": trials,
     }
+    if leak is not None:
+        out["leak_guard"] = leak
+    return out
 
 
 def markdown(result: dict[str, Any]) -> str:
-    """The trial table as Markdown; the best policy of each row in bold."""
-    policies = result["policies"]
-    n = result["trials_per_object"]
-    lines = ["| object | " + " | ".join(policies) + " |", "|---" * (len(policies) + 1) + "|"]
-    for obj, row in result["table"].items():
-        cells = [
-            f"**{row[p]}/{n}**" if p in result["best"][obj] else f"{row[p]}/{n}" for p in policies
-        ]
-        lines.append(f"| {obj} | " + " | ".join(cells) + " |")
-    total = result["trials_per_policy"]
-    best_total = max(result["totals"].values())
+    """The trial table as Markdown: successes per object (best policy of each row in bold),
+    totals, Wilson intervals and the McNemar p-value against the best expert."""
+    policies = list(result["policies"])
+    stats = result["policies"]
+    head = [mark({"name": p, **stats[p]}) for p in policies]
+    lines = ["| object | " + " | ".join(head) + " |", "|---" * (len(policies) + 1) + "|"]
+    for entry in result["objects"]:
+        wins = {p: sum(r) for p, r in entry["results"].items()}
+        n = len(next(iter(entry["results"].values()), []))
+        top = max(wins.values(), default=0)
+        cells = [f"**{wins[p]}/{n}**" if wins[p] == top else f"{wins[p]}/{n}" for p in policies]
+        lines.append(f"| {entry['object']} | " + " | ".join(cells) + " |")
+    top = max(s["success"] for s in stats.values())
     cells = [
-        f"**{v}/{total}**" if v == best_total else f"{v}/{total}" for v in result["totals"].values()
+        f"**{s['success']}/{s['trials']}**"
+        if s["success"] == top
+        else f"{s['success']}/{s['trials']}"
+        for s in stats.values()
     ]
     lines.append("| total | " + " | ".join(cells) + " |")
-    rates = [result["success_rate"][p] for p in policies]
     lines.append(
         "| rate, 95 % CI | "
-        + " | ".join(f"{r['value']:.2f} [{r['low']:.2f}, {r['high']:.2f}]" for r in rates)
+        + " | ".join(
+            f"{s['rate']:.2f} [{s['rate_ci'][0]:.2f}, {s['rate_ci'][1]:.2f}]"
+            for s in stats.values()
+        )
         + " |"
     )
+    if any(s["invalid"] for s in stats.values()):
+        lines.append("| invalid | " + " | ".join(str(s["invalid"]) for s in stats.values()) + " |")
+    if "best_expert" in result:
+        best = result["best_expert"]
+        cells = [
+            "best expert" if p == best else _p_value(stats[p]["mcnemar_vs_best_expert"])
+            for p in policies
+        ]
+        lines.append(f"| McNemar p vs {best} | " + " | ".join(cells) + " |")
+        where = (
+            "picked on the gates' validation objects"
+            if result["best_expert_selected_on"] == "gate-validation"
+            else "picked on these trials (the most successes): optimistic for the expert"
+        )
+        lines += ["", f"Best expert {best}, {where}; McNemar: exact two-sided binomial test on "
+                  "the discordant paired scenes (invalid trials count as failures)."]  # fmt: skip
+    notes = footnotes(result["leak_guard"]) if "leak_guard" in result else []
+    lines += [""] + notes if notes and "best_expert" not in result else notes
     return "\n".join(lines)
+
+
+def _p_value(test: dict[str, Any]) -> str:
+    return f"{test['p_value']:.3f} ({test['a_only']}:{test['b_only']})"
 
 
 def wilson(successes: int, trials: int, z: float = 1.96) -> tuple[float, float, float]:

@@ -1,4 +1,4 @@
-"""ecnn evaluate: one table row per expert, per combiner and the oracle bound."""
+"""ecnn evaluate: rows per expert, combiner, baseline and oracle; gate usage; leak guard."""
 
 from __future__ import annotations
 
@@ -10,9 +10,15 @@ import pytest
 from ecnn.cache import ExpertCache
 from ecnn.cli import main
 from ecnn.data.store import SceneStore, SceneWriter
-from ecnn.errors import ConfigError
-from ecnn.evaluate.run import evaluate, table
+from ecnn.ensemble import Ensemble
+from ecnn.errors import ConfigError, OverlapError
+from ecnn.evaluate.run import evaluate, table, usage_table
+from ecnn.evaluate.usage import gate_usage
 from ecnn.experts import create
+from ecnn.experts.registry import save_weights
+from ecnn.fileio import read_json
+from ecnn.gating import create as create_gate
+from ecnn.gating.calibration import oracle_correct
 from ecnn.train.gates import GateTrainConfig, train_gate
 
 from conftest import make_scene
@@ -33,15 +39,17 @@ def setup(tmp_path_factory):
     root = tmp_path_factory.mktemp("eval")
     gate_ds = _dataset(root / "gate", range(600, 608))
     ExpertCache(root / "gate" / "cache", gate_ds).build([create(n) for n in EXPERTS])
-    for kind in ("average", "constant"):
+    for kind, calibrate in (("average", False), ("constant", False), ("average", True)):
+        name = "calibrated" if calibrate else kind
         train_gate(
             GateTrainConfig(
                 kind,
                 str(root / "gate"),
                 str(root / "gate" / "cache"),
-                str(root / "ens" / f"{kind}.safetensors"),
+                str(root / "ens" / f"{name}.safetensors"),
                 experts=EXPERTS,
                 weights="random",
+                calibrate=calibrate,
                 epochs=2,
             )
         )
@@ -50,50 +58,144 @@ def setup(tmp_path_factory):
     return root
 
 
-def test_rows_for_experts_combiners_and_oracle(setup):
+def _rows(result):
+    return {r["name"]: r for r in result["rows"]}
+
+
+def test_rows_for_experts_combiners_baseline_and_oracles(setup):
     result = evaluate(setup / "test", [setup / "ens"], cache=setup / "test" / "cache", rounds=50)
-    rows = result["rows"]
-    assert list(rows) == ["ggcnn", "gqcnn", "average", "constant", "oracle"]
-    assert result["grasps"] == 6 * 8
-    best = max(rows[n]["accuracy"]["value"] for n in EXPERTS)
-    assert rows["oracle"]["accuracy"]["value"] >= best
-    for name in ("ggcnn", "average"):
-        a = rows[name]["accuracy"]
-        assert a["low"] <= a["value"] <= a["high"]
+    rows = _rows(result)
+    assert list(rows) == [
+        "ggcnn",
+        "gqcnn",
+        "average",
+        "calibrated",
+        "constant",
+        "always-fail",
+        "oracle",
+        "oracle-best-or-fail",
+    ]
+    kinds = [r["kind"] for r in result["rows"]]
+    assert kinds == ["expert"] * 2 + ["combiner"] * 3 + ["baseline"] + ["oracle"] * 2
+    assert result["grasps"] == 6 * 8 and result["objects"] == 6
+    for r in result["rows"]:
+        assert r["grasps"] == 48 and r["scenes"] == 6
+        assert r["accuracy_ci"][0] <= r["accuracy"] <= r["accuracy_ci"][1]
+    failure_rate = 1 - result["positives"] / result["grasps"]
+    assert rows["always-fail"]["accuracy"] == pytest.approx(failure_rate)
+    # the best expert is picked on the gates' validation objects, recorded in the cards
+    card = read_json(setup / "ens" / "average.json")["training"]["validation"]["experts"]
+    assert result["best_expert"] == max(EXPERTS, key=card.get)
+    assert result["best_expert_selected_on"] == "gate-validation"
+    best = rows[result["best_expert"]]
+    for name in ("average", "constant", "calibrated"):
+        r = rows[name]
+        assert r["vs_best_expert"] == pytest.approx(r["accuracy"] - best["accuracy"])
+        assert r["vs_best_expert_ci"][0] <= r["vs_best_expert"] <= r["vs_best_expert_ci"][1]
+    assert "gate_usage" not in rows["ggcnn"]
+    assert "| oracle (calibrated) |" in table(result)
+    assert "Δ accuracy vs best expert" in table(result)
     assert "ggcnn" in result["detection"] and "gqcnn" not in result["detection"]
-    assert "| oracle |" in table(result)
     # without a cache the experts run, with the same result
     again = evaluate(setup / "test", [setup / "ens"], rounds=50)
-    assert np.isclose(
-        again["rows"]["average"]["accuracy"]["value"], rows["average"]["accuracy"]["value"]
+    assert np.isclose(_rows(again)["average"]["accuracy"], rows["average"]["accuracy"])
+
+
+def test_oracles_use_the_calibrated_experts(setup):
+    result = evaluate(setup / "test", [setup / "ens"], cache=setup / "test" / "cache", rounds=20)
+    rows = _rows(result)
+    cal = Ensemble.load(setup / "ens" / "calibrated.safetensors").calibration
+    ds = SceneStore(setup / "test")
+    cache = ExpertCache(setup / "test" / "cache", ds)
+    fps = [create(n).fingerprint for n in EXPERTS]
+    q, y = [], []
+    for s in ds:
+        g, lab = s.labelled_grasps()
+        q.append(cache.outputs(fps, s.scene_id, g))
+        y.append(lab)
+    q, y = cal(np.concatenate(q)), np.concatenate(y)
+    assert rows["oracle"]["calibrated"]
+    assert rows["oracle"]["accuracy"] == pytest.approx(oracle_correct(q, y).mean())
+    k = EXPERTS.index(result["best_expert"])
+    with_fail = np.stack([q[:, k], np.zeros(len(y))], axis=1)
+    assert rows["oracle-best-or-fail"]["accuracy"] == pytest.approx(
+        oracle_correct(with_fail, y).mean()
     )
+    assert rows["oracle-best-or-fail"]["members"] == [result["best_expert"], "always-fail"]
+    assert rows["oracle-best-or-fail"]["accuracy"] >= rows["always-fail"]["accuracy"]
+
+
+def test_gate_usage_of_each_gate(setup):
+    result = evaluate(setup / "test", [setup / "ens"], cache=setup / "test" / "cache", rounds=20)
+    rows = _rows(result)
+    u = rows["average"]["gate_usage"]
+    assert u["mean_weight"] == pytest.approx(dict.fromkeys(EXPERTS, 0.5))
+    assert u["entropy"] == pytest.approx(np.log(2)) == pytest.approx(u["entropy_max"])
+    assert sum(u["top_share"].values()) == pytest.approx(1.0)
+    assert u["mixed_scenes"] == 0 and u["scenes"] == 6
+    assert "| constant |" in usage_table(result)
+
+
+def test_gate_usage_figures():
+    names = ["a", "b"]
+    scenes = [np.array([[0.9, 0.1], [0.2, 0.8]]), np.array([[0.6, 0.4], [0.7, 0.3]])]
+    u = gate_usage(scenes, names)
+    assert u["mean_weight"] == pytest.approx({"a": 0.6, "b": 0.4})
+    assert u["top_share"] == {"a": 0.75, "b": 0.25}
+    h = [-(p * np.log(p) + (1 - p) * np.log(1 - p)) for p in (0.9, 0.2, 0.6, 0.7)]
+    assert u["entropy"] == pytest.approx(np.mean(h))
+    assert u["mixed_scenes"] == 1
+
+
+def test_overlapping_test_set_is_refused_then_marked(setup):
+    gate = setup / "gate"
+    with pytest.raises(OverlapError, match=r"random:60\d.*gate average"):
+        evaluate(gate, [setup / "ens"], cache=gate / "cache", rounds=10)
+    result = evaluate(gate, [setup / "ens"], cache=gate / "cache", rounds=10, allow_overlap=True)
+    rows = _rows(result)
+    assert rows["average"]["overlap"] and not rows["ggcnn"]["overlap"]  # untrained experts
+    assert result["leak_guard"]["overlap"]
+    text = table(result)
+    assert "| average‡ |" in text and "‡ overlap allowed" in text
+
+
+def test_weights_without_provenance_are_flagged(setup, tmp_path):
+    ens_dir = tmp_path / "ens"
+    unknown = create("ggcnn")
+    save_weights(unknown, ens_dir / "ggcnn-unknown.safetensors", {"tag": "unknown"})
+    experts = [create("ggcnn", weights=ens_dir / "ggcnn-unknown.safetensors"), create("gqcnn")]
+    Ensemble(experts, create_gate("average", 2)).save(ens_dir / "average.safetensors")
+    result = evaluate(setup / "test", [ens_dir / "average.safetensors"], rounds=10)
+    rows = _rows(result)
+    assert rows["ggcnn"]["provenance"] is False and rows["gqcnn"]["provenance"] is True
+    assert rows["average"]["provenance"] is False  # its gate card has no training record
+    models = result["leak_guard"]["models"]
+    assert "no training objects" in models["ggcnn"]["note"]
+    text = table(result)
+    assert "| ggcnn†" in text and "| gqcnn†" not in text
+    assert "† no provenance: expert ggcnn" in text
+    assert result["best_expert_selected_on"] == "test"  # no card records validation accuracies
+    assert "picked on the test set" in text
 
 
 def test_cli_writes_table_and_figure(setup, tmp_path, capsys):
-    assert (
-        main(
-            [
-                "evaluate",
-                "--data",
-                str(setup / "test"),
-                "--ensemble",
-                str(setup / "ens"),
-                "--cache",
-                str(setup / "test" / "cache"),
-                "--rounds",
-                "20",
-                "--out",
-                str(tmp_path),
-                "--json",
-            ]
-        )
-        == 0
-    )
+    test = setup / "test"
+    args = ["evaluate", "--data", str(test), "--ensemble", str(setup / "ens"),
+            "--cache", str(test / "cache"), "--rounds", "20", "--out", str(tmp_path)]  # fmt: skip
+    assert main([*args, "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["best_expert"] in EXPERTS
+    assert {r["name"] for r in doc["rows"]} >= {"average", "oracle", "always-fail"}
     assert (tmp_path / "accuracy.png").stat().st_size > 1000
     assert len(doc["figures"]) == 1  # no image gate among average and constant
     assert "| average |" in (tmp_path / "evaluation.md").read_text()
+    gate = setup / "gate"
+    refused = ["evaluate", "--data", str(gate), "--ensemble", str(setup / "ens"),
+               "--cache", str(gate / "cache"), "--rounds", "5"]  # fmt: skip
+    assert main(refused) == 2
+    assert "random:60" in capsys.readouterr().err
+    assert main([*refused, "--allow-overlap"]) == 0
+    assert "‡" in capsys.readouterr().out
 
 
 def test_no_ensemble_files_is_an_error(tmp_path):

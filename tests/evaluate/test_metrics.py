@@ -1,4 +1,4 @@
-"""Accuracy as the paper defines it, calibration error and scene-bootstrap intervals."""
+"""Accuracy as the paper defines it, calibration error, object-bootstrap intervals, McNemar."""
 
 from __future__ import annotations
 
@@ -10,6 +10,9 @@ from ecnn.evaluate.metrics import (
     balanced_accuracy,
     bootstrap,
     expected_calibration_error,
+    mcnemar,
+    paired_difference,
+    resamples,
     roc_auc,
     summarize,
 )
@@ -40,10 +43,55 @@ def test_bootstrap_interval_contains_value_and_shrinks_with_data():
         q = np.clip(y * 0.3 + rng.uniform(0, 0.6, len(y)), 0, 1)
         return q, y, np.repeat(np.arange(scenes), 10)
 
-    v, lo, hi = bootstrap(accuracy, *data(20), rounds=200)
+    v, (lo, hi) = bootstrap(accuracy, *data(20), rounds=200)
     assert lo <= v <= hi
-    _, lo2, hi2 = bootstrap(accuracy, *data(200), rounds=200)
+    _, (lo2, hi2) = bootstrap(accuracy, *data(200), rounds=200)
     assert hi2 - lo2 < hi - lo
     s = summarize(*data(10), rounds=50)
-    assert set(s) == {"accuracy", "balanced_accuracy", "roc_auc", "log_loss", "ece"}
-    assert all(s[m]["low"] <= s[m]["value"] + 1e-9 for m in s)
+    metrics = ("accuracy", "balanced_accuracy", "auc", "log_loss", "ece")
+    assert set(s) == set(metrics) | {f"{m}_ci" for m in metrics}
+    assert all(s[f"{m}_ci"][0] <= s[m] + 1e-9 <= s[f"{m}_ci"][1] + 2e-9 for m in metrics)
+
+
+def test_resampling_draws_whole_objects():
+    groups = np.array(["a"] * 3 + ["b"] * 5 + ["c"] * 2)
+    sizes = {"a": 3, "b": 5, "c": 2}
+    for pick in resamples(groups, rounds=30, seed=0):
+        drawn, counts = np.unique(groups[pick], return_counts=True)
+        # three draws of whole objects: each drawn object appears with all its grasps, k times
+        assert sum(c // sizes[g] for g, c in zip(drawn, counts, strict=True)) == 3
+        assert all(c % sizes[g] == 0 for g, c in zip(drawn, counts, strict=True))
+
+
+def test_object_clusters_widen_the_interval():
+    # 10 objects x 20 scenes: all grasps of an object are right or wrong together, so the
+    # object bootstrap must be far wider than a bootstrap that treats scenes as independent
+    rng = np.random.default_rng(3)
+    right = np.repeat(rng.integers(0, 2, 10), 20)
+    y = np.ones(200, dtype=int)
+    q = right.astype(float)
+    _, (lo_obj, hi_obj) = bootstrap(accuracy, q, y, np.repeat(np.arange(10), 20), rounds=300)
+    _, (lo_sc, hi_sc) = bootstrap(accuracy, q, y, np.arange(200), rounds=300)
+    assert hi_obj - lo_obj > 2.5 * (hi_sc - lo_sc)
+
+
+def test_paired_difference_interval():
+    rng = np.random.default_rng(2)
+    y = rng.integers(0, 2, 400)
+    groups = np.repeat(np.arange(40), 10)
+    good = np.where(y == 1, 0.8, 0.2)
+    noisy = np.where(rng.uniform(size=400) < 0.3, 1 - good, good)
+    diff, (lo, hi) = paired_difference(good, noisy, y, groups, rounds=200)
+    assert diff == pytest.approx(accuracy(good, y) - accuracy(noisy, y))
+    assert 0 < lo <= diff <= hi
+    same, ci = paired_difference(good, good, y, groups, rounds=50)
+    assert same == 0 and ci == [0.0, 0.0]
+
+
+def test_exact_mcnemar_on_discordant_pairs():
+    a = np.array([1] * 8 + [0] * 1 + [1] * 20 + [0] * 5, dtype=bool)
+    b = np.array([0] * 8 + [1] * 1 + [1] * 20 + [0] * 5, dtype=bool)
+    t = mcnemar(a, b)
+    assert (t["a_only"], t["b_only"]) == (8, 1)
+    assert t["p_value"] == pytest.approx(2 * (9 + 1) / 2**9)  # two-sided binomial, n = 9
+    assert mcnemar(a, a)["p_value"] == 1.0

@@ -180,6 +180,11 @@ def test_gqcnn_learns_analytic_labels_then_fine_tunes(tiny: Path, tmp_path: Path
     card2 = card_of(capsys)
     assert card2["init"]["sha256"] == card["sha256"]
     assert card2["options"] == card["options"]  # fine-tuning keeps the input statistics
+    # provenance carries through --init: the analytic pre-training objects stay in the card
+    assert card["provenance"]["complete"] and card2["provenance"]["complete"]
+    assert card2["provenance"]["init_object_ids"] == card["object_ids"]
+    for part in ("train", "validation"):
+        assert set(card["object_ids"][part]) <= set(card2["object_ids"][part])
     expert = create("gqcnn", weights=tuned)
     scene = make_scene(size=64)
     q = expert.score(scene, scene.grasps)
@@ -198,6 +203,7 @@ def test_grconvnet_starts_from_imported_weights(tmp_path, shared_data, capsys):
     card = card_of(capsys)
     assert card["options"] == {"channels": 16, "dropout": 0.1, "crop": 224}
     assert card["init"]["sha256"] == sha256(imported)
+    assert not card["provenance"]["complete"]  # the imported card records no objects
     trained = create("grconvnet", weights=out).module.state_dict()
     start = create("grconvnet", weights=imported).module.state_dict()
     assert all(

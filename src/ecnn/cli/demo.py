@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from ecnn.cli.common import add_command
@@ -16,7 +17,14 @@ def _demo(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         f"{summary_text(result)}\n\nreport: {args.out}/report.md, {args.out}/report.html "
         f"(timings {result['timings_s']})"
     )
-    return result, text
+    document = {
+        "evaluate": result["evaluation"],
+        "trial": result["trials"],
+        "report": str(Path(args.out) / "report.md"),
+        "report_html": str(Path(args.out) / "report.html"),
+        **{k: v for k, v in result.items() if k not in ("evaluation", "trials")},
+    }
+    return document, text
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -13,13 +13,22 @@ def _evaluate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     from ecnn.data import open_dataset
     from ecnn.ensemble import Ensemble
     from ecnn.evaluate.figures import accuracy_bars, gate_weights
-    from ecnn.evaluate.run import ensemble_files, evaluate, table
+    from ecnn.evaluate.run import ensemble_files, evaluate, table, usage_table
     from ecnn.fileio import read_json, write_bytes, write_json
 
     result = evaluate(
-        args.data, args.ensemble, cache=args.cache, rounds=args.rounds, seed=args.seed
+        args.data,
+        args.ensemble,
+        cache=args.cache,
+        rounds=args.rounds,
+        seed=args.seed,
+        allow_overlap=args.allow_overlap,
     )
     text = table(result)
+    if any("gate_usage" in r for r in result["rows"]):
+        text += "\n\nGate usage: mean weight (share of grasps as top expert)\n\n" + usage_table(
+            result
+        )
     if args.out:
         out = Path(args.out)
         write_json(out / "evaluation.json", result)
@@ -56,3 +65,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", help="folder for evaluation.json, evaluation.md and figures")
     p.add_argument("--rounds", type=int, default=1000, help="bootstrap rounds (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
+    p.add_argument(
+        "--allow-overlap",
+        action="store_true",
+        help="evaluate even if test objects were used to train or validate a model (marked ‡)",
+    )

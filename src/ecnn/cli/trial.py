@@ -12,11 +12,22 @@ def _trial(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     from tqdm import tqdm
 
     from ecnn.ensemble import bundled, load_ensembles
-    from ecnn.evaluate.run import ensemble_files
+    from ecnn.evaluate.provenance import leak_check
+    from ecnn.evaluate.run import ensemble_files, gate_provenances, gate_records, validation_choice
+    from ecnn.sim.objects import parse_objects
     from ecnn.trial import TrialSettings, markdown, run_trials
 
-    ensembles = load_ensembles(ensemble_files(args.ensemble or [bundled()]))
+    files = ensemble_files(args.ensemble or [bundled()])
+    ensembles = load_ensembles(files)
     first = ensembles[0]
+    cards = gate_records(files)
+    leak = leak_check(
+        [o.object_id for o in parse_objects(args.objects)],
+        first.experts,
+        gate_provenances(files, cards, ensembles),
+        f"--objects {args.objects}",
+        args.allow_overlap,
+    )
     policies = (
         args.policies.split(",") if args.policies else first.names + [e.kind for e in ensembles]
     )
@@ -28,6 +39,8 @@ def _trial(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         [p.strip() for p in policies if p.strip()],
         settings,
         lambda jobs: tqdm(jobs, desc="trials", unit="scene", disable=None),
+        chosen=validation_choice(cards, first.names),
+        leak=leak,
     )
     return result, markdown(result)
 
@@ -55,3 +68,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--candidates", type=int, default=64, help="antipodal candidates per scene")
     p.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    p.add_argument(
+        "--allow-overlap",
+        action="store_true",
+        help="run even if trial objects were used to train or validate a model (marked ‡)",
+    )

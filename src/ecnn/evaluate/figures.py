@@ -1,4 +1,4 @@
-"""Figures of an evaluation: accuracy bars with intervals (the paper's Fig. 3)."""
+"""Figures of an evaluation: accuracy bars with intervals (the paper's Fig. 3), gate usage."""
 
 from __future__ import annotations
 
@@ -9,27 +9,30 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import numpy as np
 
+from ecnn.evaluate.usage import gate_weights_of
 from ecnn.fileio import atomic_path
 
-COLOURS = {"expert": "#7f8c8d", "combiner": "#2e86c1", "bound": "#d4ac0d"}
+COLOURS = {"expert": "#7f8c8d", "combiner": "#2e86c1", "baseline": "#a93226", "oracle": "#d4ac0d"}
 
 
 def accuracy_bars(result: dict[str, Any], path: str | Path) -> Path:
-    """Bar chart of each expert's and combiner's accuracy with its 95 % interval (PNG)."""
+    """Bar chart of each row's accuracy with its 95 % interval (PNG)."""
     rows = result["rows"]
-    names = list(rows)
-    acc = [rows[n]["accuracy"] for n in names]
-    values = [a["value"] for a in acc]
+    names = [r["name"] for r in rows]
+    values = [r["accuracy"] for r in rows]
     err = [
-        [v - a["low"] for v, a in zip(values, acc, strict=True)],
-        [a["high"] - v for v, a in zip(values, acc, strict=True)],
+        [v - r["accuracy_ci"][0] for v, r in zip(values, rows, strict=True)],
+        [r["accuracy_ci"][1] - v for v, r in zip(values, rows, strict=True)],
     ]
     fig, ax = plt.subplots(figsize=(1.0 + 0.8 * len(names), 3.6), dpi=120)
-    ax.bar(names, values, yerr=err, capsize=3, color=[COLOURS[rows[n]["kind"]] for n in names])
+    ax.bar(names, values, yerr=err, capsize=3, color=[COLOURS[r["kind"]] for r in rows])
     ax.set_ylabel("accuracy (threshold 0.5)")
     ax.set_ylim(max(0.0, min(values) - 0.15), 1.0)
-    ax.set_title(f"{result['grasps']} grasps, {result['scenes']} test scenes")
+    ax.set_title(
+        f"{result['grasps']} grasps, {result['scenes']} test scenes, {result['objects']} objects"
+    )
     ax.tick_params(axis="x", rotation=35)
     fig.tight_layout()
     out = Path(path)
@@ -39,13 +42,32 @@ def accuracy_bars(result: dict[str, Any], path: str | Path) -> Path:
     return out
 
 
-def gate_weights(dataset: Any, ensemble: Any, path: str | Path, scenes: int = 3) -> Path:
-    """A few scenes with their grasps coloured by the expert the gate trusts most (PNG).
+def mixed_scenes(dataset: Any, ensemble: Any) -> tuple[list[tuple[int, int]], np.ndarray]:
+    """Per scene with labelled grasps ``(index, number of distinct top experts)``, and how
+    often each expert is the top one over all grasps."""
+    found, counts = [], np.zeros(len(ensemble.names), dtype=int)
+    for i in range(len(dataset)):
+        sample = dataset[i]
+        grasps, _ = sample.labelled_grasps()
+        w = gate_weights_of(ensemble, sample, grasps) if len(grasps) else None
+        if w is None:
+            continue
+        top = w.argmax(axis=1)
+        counts += np.bincount(top, minlength=len(counts))
+        found.append((i, len(np.unique(top))))
+    return found, counts
 
-    Each grasp is drawn as its closing axis; colour = the expert of highest weight, opacity =
-    that weight.
+
+def gate_weights(dataset: Any, ensemble: Any, path: str | Path, scenes: int = 3) -> Path:
+    """Test scenes with their grasps coloured by the expert the gate trusts most (PNG).
+
+    The scenes shown are those whose grasps have the most different top experts; where every
+    grasp of every scene has the same top expert, the title says so. Each grasp is drawn as its
+    closing axis; colour = the expert of highest weight, opacity = that weight.
     """
-    picks = list(range(min(scenes, len(dataset))))
+    found, counts = mixed_scenes(dataset, ensemble)
+    mixed = sorted((s for s in found if s[1] > 1), key=lambda s: -s[1])
+    picks = [i for i, _ in (mixed or found)[:scenes]] or [0]
     fig, axes = plt.subplots(1, len(picks), figsize=(3.2 * len(picks), 3.6), dpi=120, squeeze=False)
     palette = plt.get_cmap("tab10")
     for ax, i in zip(axes[0], picks, strict=True):
@@ -54,9 +76,9 @@ def gate_weights(dataset: Any, ensemble: Any, path: str | Path, scenes: int = 3)
         ax.imshow(sample.rgb)
         ax.set_axis_off()
         ax.set_title(sample.scene_id, fontsize=8)
-        if len(grasps) == 0:
+        w = gate_weights_of(ensemble, sample, grasps) if len(grasps) else None
+        if w is None:
             continue
-        w = ensemble.score(sample, grasps).weights
         rects = grasps.rectangles()
         for k in range(len(grasps)):
             top = int(w[k].argmax())
@@ -69,7 +91,18 @@ def gate_weights(dataset: Any, ensemble: Any, path: str | Path, scenes: int = 3)
         for k, name in enumerate(ensemble.names)
     ]
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
-    fig.suptitle(f"{ensemble.kind} gate: expert of highest weight per grasp", fontsize=9)
+    if mixed:
+        title = (
+            f"{ensemble.kind} gate: expert of highest weight per grasp; {len(mixed)} of "
+            f"{len(found)} test scenes mix top experts"
+        )
+    else:
+        only = ", ".join(n for n, c in zip(ensemble.names, counts, strict=True) if c)
+        title = (
+            f"{ensemble.kind} gate: in none of {len(found)} test scenes do grasps have different "
+            f"top experts (top experts seen: {only or 'none'})"
+        )
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout(rect=(0, 0.08, 1, 0.95))
     out = Path(path)
     with atomic_path(out) as tmp:

@@ -1,13 +1,20 @@
-"""Classification metrics of grasp qualities, with bootstrap intervals over scenes."""
+"""Classification metrics of grasp qualities, with cluster-bootstrap intervals over objects.
+
+Scenes of one object are not independent, so every interval resamples whole *groups* (the
+evaluation passes object ids): each round draws as many groups as there are, with replacement,
+and keeps all grasps of every drawn group.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
 import numpy as np
+from scipy.stats import binomtest
 from sklearn.metrics import balanced_accuracy_score, log_loss, roc_auc_score
 
 THRESHOLD = 0.5
+LEVEL = 0.95
 
 
 def accuracy(q: np.ndarray, y: np.ndarray, threshold: float = THRESHOLD) -> float:
@@ -45,45 +52,81 @@ def expected_calibration_error(q: np.ndarray, y: np.ndarray, bins: int = 10) -> 
 METRICS: dict[str, Callable[[np.ndarray, np.ndarray], float]] = {
     "accuracy": accuracy,
     "balanced_accuracy": balanced_accuracy,
-    "roc_auc": roc_auc,
+    "auc": roc_auc,
     "log_loss": logloss,
     "ece": expected_calibration_error,
 }
+"""The metrics of every evaluation row, by their JSON key."""
+
+
+def resamples(groups: np.ndarray, rounds: int, seed: int) -> list[np.ndarray]:
+    """``rounds`` cluster-bootstrap index sets: whole groups drawn with replacement."""
+    _, inverse = np.unique(np.asarray(groups), return_inverse=True)
+    members = [np.flatnonzero(inverse == k) for k in range(inverse.max() + 1)]
+    rng = np.random.default_rng(seed)
+    return [
+        np.concatenate([members[k] for k in rng.integers(0, len(members), len(members))])
+        for _ in range(rounds)
+    ]
+
+
+def percentile_interval(stats: list[float], level: float = LEVEL) -> list[float]:
+    """``[low, high]``: the central ``level`` percentile interval of the finite statistics."""
+    s = np.asarray(stats, dtype=np.float64)
+    s = s[np.isfinite(s)]
+    if len(s) == 0:
+        return [float("nan"), float("nan")]
+    tail = (1 - level) / 2 * 100
+    return [float(np.percentile(s, tail)), float(np.percentile(s, 100 - tail))]
 
 
 def bootstrap(
     metric: Callable[[np.ndarray, np.ndarray], float],
     q: np.ndarray,
     y: np.ndarray,
-    scenes: np.ndarray,
+    groups: np.ndarray,
     rounds: int = 1000,
     seed: int = 0,
-    level: float = 0.95,
-) -> tuple[float, float, float]:
-    """``(value, low, high)``: the metric and its percentile interval, resampling whole scenes."""
-    value = metric(q, y)
-    ids, inverse = np.unique(scenes, return_inverse=True)
-    groups = [np.flatnonzero(inverse == k) for k in range(len(ids))]
-    rng = np.random.default_rng(seed)
-    stats = []
-    for _ in range(rounds):
-        pick = np.concatenate([groups[k] for k in rng.integers(0, len(groups), len(groups))])
-        stats.append(metric(q[pick], y[pick]))
-    stats = np.asarray(stats, dtype=np.float64)
-    stats = stats[np.isfinite(stats)]
-    if len(stats) == 0:
-        return value, float("nan"), float("nan")
-    tail = (1 - level) / 2 * 100
-    return value, float(np.percentile(stats, tail)), float(np.percentile(stats, 100 - tail))
+) -> tuple[float, list[float]]:
+    """``(value, [low, high])``: the metric and its 95 % interval, resampling whole groups."""
+    picks = resamples(groups, rounds, seed)
+    return metric(q, y), percentile_interval([metric(q[p], y[p]) for p in picks])
+
+
+def paired_difference(
+    q_a: np.ndarray,
+    q_b: np.ndarray,
+    y: np.ndarray,
+    groups: np.ndarray,
+    rounds: int = 1000,
+    seed: int = 0,
+    metric: Callable[[np.ndarray, np.ndarray], float] = accuracy,
+) -> tuple[float, list[float]]:
+    """``metric(a) - metric(b)`` on the same grasps and its paired cluster-bootstrap interval
+    (both scored on the same resampled groups in every round)."""
+    picks = resamples(groups, rounds, seed)
+    value = metric(q_a, y) - metric(q_b, y)
+    return value, percentile_interval([metric(q_a[p], y[p]) - metric(q_b[p], y[p]) for p in picks])
 
 
 def summarize(
-    q: np.ndarray, y: np.ndarray, scenes: np.ndarray, rounds: int = 1000, seed: int = 0
-) -> dict[str, dict[str, float]]:
-    """Every metric of :data:`METRICS` with its 95 % bootstrap interval over scenes."""
+    q: np.ndarray, y: np.ndarray, groups: np.ndarray, rounds: int = 1000, seed: int = 0
+) -> dict[str, float | list[float]]:
+    """Every metric of :data:`METRICS` as ``NAME`` and its 95 % interval as ``NAME_ci``."""
     q, y = np.asarray(q, dtype=np.float64), np.asarray(y)
-    out = {}
+    picks = resamples(groups, rounds, seed)
+    out: dict[str, float | list[float]] = {}
     for name, fn in METRICS.items():
-        value, low, high = bootstrap(fn, q, y, scenes, rounds, seed)
-        out[name] = {"value": value, "low": low, "high": high}
+        out[name] = fn(q, y)
+        out[f"{name}_ci"] = percentile_interval([fn(q[p], y[p]) for p in picks])
     return out
+
+
+def mcnemar(a: np.ndarray, b: np.ndarray) -> dict[str, float | int]:
+    """Exact McNemar test of paired binary outcomes: two-sided binomial test on the discordant
+    pairs (``a_only``: a succeeded where b failed; ``b_only`` the reverse)."""
+    a, b = np.asarray(a, dtype=bool), np.asarray(b, dtype=bool)
+    a_only, b_only = int((a & ~b).sum()), int((~a & b).sum())
+    n = a_only + b_only
+    p = 1.0 if n == 0 else float(binomtest(a_only, n, 0.5).pvalue)
+    return {"a_only": a_only, "b_only": b_only, "p_value": p}

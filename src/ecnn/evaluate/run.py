@@ -2,8 +2,13 @@
 
 Every expert and every combiner is scored on the same labelled grasps (invalid trials left
 out; Cornell rectangles count as labelled grasps). Expert opinions come from the cache when one
-is given for this dataset, otherwise the experts run. Intervals are 95 % bootstrap intervals
-over scenes.
+is given for this dataset, otherwise the experts run. Intervals are 95 % cluster-bootstrap
+intervals over test *objects* (all grasps of each drawn object). Each combiner is compared with
+the best expert by a paired bootstrap of the accuracy difference; the best expert is the one
+with the highest accuracy on the gates' validation objects where an ensemble card records it,
+otherwise (marked) the best on test. The oracle counts a grasp as right when any calibrated
+expert is; beside it the oracle of {best expert, always-fail} shows how much of that bound an
+expert that never says "success" would give.
 """
 
 from __future__ import annotations
@@ -20,10 +25,16 @@ from ecnn.data import open_dataset
 from ecnn.data.base import GraspDataset
 from ecnn.ensemble import Ensemble, load_ensembles
 from ecnn.errors import ConfigError
-from ecnn.evaluate.metrics import bootstrap, summarize
+from ecnn.evaluate.metrics import METRICS, bootstrap, paired_difference, summarize
+from ecnn.evaluate.provenance import footnotes, gate_provenance, leak_check, mark, row_flags
+from ecnn.evaluate.usage import gate_usage
 from ecnn.experts.base import GenerativeExpert
+from ecnn.fileio import read_json
 from ecnn.gating.calibration import oracle_correct
 from ecnn.grasp import GraspBatch, detection_accuracy
+
+ON_VALIDATION = "gate-validation"
+ON_TEST = "test"
 
 
 def ensemble_files(paths: Sequence[str | Path]) -> list[Path]:
@@ -36,11 +47,35 @@ def ensemble_files(paths: Sequence[str | Path]) -> list[Path]:
     return files
 
 
+def gate_records(files: Sequence[Path]) -> list[dict[str, Any]]:
+    """The JSON card of each ensemble file."""
+    return [read_json(f.with_suffix(".json")) for f in files]
+
+
+def gate_provenances(
+    files: Sequence[Path], cards: Sequence[dict[str, Any]], ensembles: Sequence[Ensemble]
+) -> dict[str, Any]:
+    """Each combiner's gate provenance, by combiner name."""
+    return {
+        e.kind: gate_provenance(c, str(f)) for f, c, e in zip(files, cards, ensembles, strict=True)
+    }
+
+
+def validation_choice(cards: Sequence[dict[str, Any]], names: Sequence[str]) -> str | None:
+    """The expert with the best accuracy on the gates' validation objects, where a card records
+    it (uncalibrated cards first); None when none does."""
+    for card in sorted(cards, key=lambda c: c.get("calibration") is not None):
+        accs = ((card.get("training") or {}).get("validation") or {}).get("experts") or {}
+        if set(names) <= set(accs):
+            return max(names, key=lambda n: accs[n])
+    return None
+
+
 def _opinions(
     dataset: GraspDataset, ensembles: list[Ensemble], cache: ExpertCache | None
-) -> tuple[list[tuple[int, GraspBatch, np.ndarray]], np.ndarray, np.ndarray]:
+) -> tuple[list[tuple[int, GraspBatch, np.ndarray]], np.ndarray, np.ndarray, np.ndarray]:
     experts = ensembles[0].experts
-    per_scene, qs, ys = [], [], []
+    per_scene, qs, ys, objects = [], [], [], []
     for i in tqdm(range(len(dataset)), desc="evaluate", disable=None):
         sample = dataset[i]
         grasps, y = sample.labelled_grasps()
@@ -52,11 +87,11 @@ def _opinions(
             q = ensembles[0].expert_qualities(sample, grasps)
         per_scene.append((i, grasps, q))
         qs.append(np.asarray(q, dtype=np.float64))
-        ys.append(np.stack([np.full(len(y), i), y], axis=1))
+        ys.append(y)
+        objects += [str(dataset.object_ids[i])] * len(y)
     if not per_scene:
         raise ConfigError(f"--data {getattr(dataset, 'root', '')}: no labelled grasps to evaluate")
-    yy = np.concatenate(ys)
-    return per_scene, np.concatenate(qs), yy
+    return per_scene, np.concatenate(qs), np.concatenate(ys), np.asarray(objects)
 
 
 def evaluate(
@@ -66,8 +101,11 @@ def evaluate(
     rounds: int = 1000,
     seed: int = 0,
     detection: bool = True,
+    allow_overlap: bool = False,
 ) -> dict[str, Any]:
-    """Metrics of every expert, every combiner and the oracle bound on the dataset ``data``."""
+    """Rows of metrics for every expert, every combiner, the always-fail baseline and the two
+    oracle bounds on the dataset ``data``; refuses test objects a model used (see
+    :func:`~ecnn.evaluate.provenance.leak_check`) unless ``allow_overlap``."""
     files = ensemble_files(ensemble_paths)
     dataset = open_dataset(data)
     ensembles = load_ensembles(files)
@@ -75,36 +113,95 @@ def evaluate(
     for f, e in zip(files, ensembles, strict=True):
         if e.names != names:
             raise ConfigError(f"--ensemble {f}: experts {e.names} differ from {names}")
+    cards = gate_records(files)
+    leak = leak_check(
+        dataset.object_ids,
+        ensembles[0].experts,
+        gate_provenances(files, cards, ensembles),
+        f"--data {data}",
+        allow_overlap,
+    )
     opened = None if cache is None else ExpertCache(cache, dataset)
-    per_scene, q, sy = _opinions(dataset, ensembles, opened)
-    scenes, y = sy[:, 0], sy[:, 1]
-    rows: dict[str, Any] = {}
-    for k, name in enumerate(names):
-        rows[name] = {"kind": "expert", **summarize(q[:, k], y, scenes, rounds, seed)}
-    for ens in ensembles:
-        combined = np.concatenate(
-            [ens.combine(dataset[i], g, qi).quality for i, g, qi in per_scene]
-        )
-        rows[ens.kind] = {"kind": "combiner", **summarize(combined, y, scenes, rounds, seed)}
-    right = oracle_correct(q, y).astype(float)
+    per_scene, q, y, objects = _opinions(dataset, ensembles, opened)
+    common = {"grasps": len(y), "scenes": len(per_scene)}
 
-    def oracle(_q: np.ndarray, r: np.ndarray) -> float:
-        return float(np.mean(r))
+    def row(name: str, kind: str, quality: np.ndarray, flags: dict[str, Any]) -> dict[str, Any]:
+        return {"name": name, "kind": kind, **summarize(quality, y, objects, rounds, seed),
+                **common, **flags}  # fmt: skip
 
-    value, low, high = bootstrap(oracle, right, right, scenes, rounds, seed)
-    rows["oracle"] = {"kind": "bound", "accuracy": {"value": value, "low": low, "high": high}}
+    rows = [row(n, "expert", q[:, k], row_flags(leak, [n])) for k, n in enumerate(names)]
+    chosen = validation_choice(cards, names)
+    best = chosen or max(names, key=lambda n: rows[names.index(n)]["accuracy"])
+    q_best = q[:, names.index(best)]
+    for f, ens in zip(files, ensembles, strict=True):
+        scored = [ens.combine(dataset[i], g, qi) for i, g, qi in per_scene]
+        combined = np.concatenate([s.quality for s in scored])
+        r = row(ens.kind, "combiner", combined, row_flags(leak, [*names, ens.kind]))
+        r["file"] = str(f)
+        diff, ci = paired_difference(combined, q_best, y, objects, rounds, seed)
+        r |= {"vs_best_expert": diff, "vs_best_expert_ci": ci}
+        if scored[0].weights is not None:
+            r["gate_usage"] = gate_usage([s.weights for s in scored], names)
+        rows.append(r)
+    rows.append(row("always-fail", "baseline", np.zeros(len(y)), row_flags(leak, [])))
+    rows += _oracles(ensembles, q, y, objects, names, best, rounds, seed, common, leak)
     result: dict[str, Any] = {
         "data": str(data),
-        "scenes": len(per_scene),
-        "grasps": len(y),
+        **common,
+        "objects": len(set(objects)),
         "positives": int((y == 1).sum()),
         "experts": names,
         "rows": rows,
-        "best_expert": max(names, key=lambda n: rows[n]["accuracy"]["value"]),
+        "best_expert": best,
+        "best_expert_selected_on": ON_VALIDATION if chosen else ON_TEST,
+        "interval": f"95 % cluster bootstrap over test objects, {rounds} rounds, seed {seed}",
+        "leak_guard": leak,
     }
     if detection:
         result["detection"] = _detection(dataset, ensembles[0], per_scene)
     return result
+
+
+def _oracles(
+    ensembles: list[Ensemble],
+    q: np.ndarray,
+    y: np.ndarray,
+    objects: np.ndarray,
+    names: list[str],
+    best: str,
+    rounds: int,
+    seed: int,
+    common: dict[str, int],
+    leak: dict[str, Any],
+) -> list[dict[str, Any]]:
+    """The oracle over the (calibrated, where an ensemble has calibration) experts and the
+    oracle of {best expert, always-fail}."""
+    calibration = next((e.calibration for e in ensembles if e.calibration is not None), None)
+    seen = q if calibration is None else calibration(q)
+    k = names.index(best)
+    members = {
+        "oracle": (seen, names),
+        "oracle-best-or-fail": (np.stack([seen[:, k], np.zeros(len(y))], axis=1), [best]),
+    }
+    rows = []
+    for name, (qq, who) in members.items():
+        right = oracle_correct(qq, y).astype(float)
+        value, ci = bootstrap(lambda r, _y: float(np.mean(r)), right, y, objects, rounds, seed)
+        rows.append(
+            {
+                "name": name,
+                "kind": "oracle",
+                "members": who + (["always-fail"] if name != "oracle" else []),
+                "calibrated": calibration is not None,
+                "accuracy": value,
+                "accuracy_ci": ci,
+                **{m: None for m in METRICS if m != "accuracy"},
+                **{f"{m}_ci": None for m in METRICS if m != "accuracy"},
+                **common,
+                **row_flags(leak, who),
+            }
+        )
+    return rows
 
 
 def _detection(
@@ -127,14 +224,56 @@ def _detection(
     return out
 
 
+def _cell(value: float | None, ci: list[float] | None, signed: bool = False) -> str:
+    if value is None:
+        return ""
+    text = f"{value:+.3f}" if signed else f"{value:.3f}"
+    return text if ci is None else f"{text} [{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
 def table(result: dict[str, Any]) -> str:
-    """The accuracy table as Markdown (value and 95 % interval per metric)."""
-    metrics = ("accuracy", "balanced_accuracy", "roc_auc", "log_loss", "ece")
-    lines = ["| | " + " | ".join(metrics) + " |", "|---" * (len(metrics) + 1) + "|"]
-    for name, row in result["rows"].items():
-        cells = []
-        for m in metrics:
-            v = row.get(m)
-            cells.append("" if v is None else f"{v['value']:.3f} [{v['low']:.3f}, {v['high']:.3f}]")
+    """The accuracy table as Markdown (value and 95 % interval per metric), the paired
+    difference of each combiner against the best expert, and notes on the marks."""
+    metrics = list(METRICS)
+    head = [*metrics, "Δ accuracy vs best expert"]
+    lines = ["| | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
+    best = result["best_expert"]
+    on_test = result["best_expert_selected_on"] == ON_TEST
+    for row in result["rows"]:
+        name = mark(row)
+        if row["name"] == best:
+            name += " (best expert*)" if on_test else " (best expert)"
+        elif row["kind"] == "oracle":
+            name += " (calibrated)" if row["calibrated"] else " (uncalibrated)"
+        cells = [_cell(row.get(m), row.get(f"{m}_ci")) for m in metrics]
+        cells.append(_cell(row.get("vs_best_expert"), row.get("vs_best_expert_ci"), True))
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    where = (
+        "* picked on the test set (no ensemble card records validation accuracies): "
+        "optimistic for the expert"
+        if on_test
+        else "picked on the gates' validation objects"
+    )
+    lines += ["", f"Best expert: {best}, {where}.", *footnotes(result["leak_guard"])]
+    return "\n".join(lines)
+
+
+def usage_table(result: dict[str, Any]) -> str:
+    """Gate usage as Markdown: per expert mean weight and top-expert share, mean entropy."""
+    names = result["experts"]
+    head = [*names, "entropy (max)", "mixed scenes"]
+    lines = [
+        "| gate | " + " | ".join(head) + " |",
+        "|---" * (len(head) + 1) + "|",
+    ]
+    for row in result["rows"]:
+        u = row.get("gate_usage")
+        if u is None:
+            continue
+        cells = [f"{u['mean_weight'][n]:.2f} ({u['top_share'][n]:.0%})" for n in names]
+        cells += [
+            f"{u['entropy']:.3f} ({u['entropy_max']:.3f})",
+            f"{u['mixed_scenes']}/{u['scenes']}",
+        ]
+        lines.append(f"| {row['name']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 from ecnn.data import open_dataset
 from ecnn.errors import ConfigError
+from ecnn.evaluate.provenance import inherit
 from ecnn.experts import registry
 from ecnn.experts.adapters import GraspCropAdapter, ImageAdapter
 from ecnn.sim.analytic import ROBUST_THRESHOLD
@@ -325,6 +326,7 @@ class Trainer:
 
     def _finish(self, state: dict[str, Any]) -> dict[str, Any]:
         c = self.config
+        object_ids, provenance = inherit(self.object_ids, self.init.card if self.init else None)
         card = {
             "expert": c.expert,
             "command": c.command,
@@ -339,7 +341,8 @@ class Trainer:
                 "objects": c.objects,
                 "max_scenes": c.max_scenes,
             },
-            "object_ids": self.object_ids,
+            "object_ids": object_ids,
+            "provenance": provenance,
             "epochs": {"run": state["epoch"], "best": state["best_epoch"], "max": c.epochs},
             "validation": state["best"],
             "history": state["history"],

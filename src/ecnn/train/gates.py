@@ -231,7 +231,11 @@ def train_gate(config: GateTrainConfig) -> dict[str, Any]:
         "objects": objects,
         "config": asdict(config),
         "grasps": {"train": len(train.y), "validation": len(val.y)},
-        "validation": {"accuracy": accuracy(predicted, val.y), "epochs": len(history)},
+        "validation": {
+            "accuracy": accuracy(predicted, val.y),
+            "epochs": len(history),
+            "experts": {n: accuracy(val.q[:, k], val.y) for k, n in enumerate(config.experts)},
+        },
         "history": history,
     }
     ensemble.save(config.out, extra={"training": card})
