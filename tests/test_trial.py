@@ -10,7 +10,7 @@ from ecnn.ensemble import Ensemble
 from ecnn.errors import ConfigError
 from ecnn.experts import create
 from ecnn.gating import create as create_gate
-from ecnn.trial import TrialSettings, markdown, run_trials
+from ecnn.trial import TrialSettings, markdown, run_trials, summarize
 
 
 @pytest.fixture(scope="module")
@@ -26,12 +26,21 @@ def test_same_scene_same_candidates_for_every_policy(ensembles):
     settings = TrialSettings(objects="cube", poses=2, seed=1, robot="hand", candidates=16)
     out = run_trials(ensembles, ["ggcnn", "gqcnn", "average", "constant"], settings)
     assert out["trials_per_policy"] == 2 and len(out["trials"]) == 8
+    assert all(out["policies"][p]["trials"] == 2 for p in out["policies"])
+    [cube] = out["objects"]
+    for policy, results in cube["results"].items():
+        assert results == [
+            t["outcome"] == "success"
+            for t in sorted(out["trials"], key=lambda t: t["pose"])
+            if t["policy"] == policy
+        ]
     by = {(t["policy"], t["pose"]): t for t in out["trials"]}
     for pose in range(2):
         # a constant gate at its start is the average: same grasp, same outcome
         assert by[("average", pose)]["grasp"] == by[("constant", pose)]["grasp"]
         assert by[("average", pose)]["outcome"] == by[("constant", pose)]["outcome"]
-    assert sum(out["totals"].values()) == sum(t["outcome"] == "success" for t in out["trials"])
+    successes = sum(p["success"] for p in out["policies"].values())
+    assert successes == sum(t["outcome"] == "success" for t in out["trials"])
     assert "| total |" in markdown(out)
     again = run_trials(ensembles, ["gqcnn"], settings)
     assert [t["grasp"] for t in again["trials"]] == [
@@ -51,7 +60,8 @@ def test_cli_uses_the_bundled_ensemble(capsys):
 
     assert main(["trial", "--objects", "cube", "--poses", "1", "--arm", "hand", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["policies"] == [
+    assert set(doc["policies"]) == set(doc["policy_order"])  # JSON objects have no order
+    assert doc["policy_order"] == [
         "ggcnn",
         "ggcnn-rgb",
         "gqcnn",
@@ -64,6 +74,56 @@ def test_cli_uses_the_bundled_ensemble(capsys):
         "stacking",
     ]
     assert doc["trials_per_policy"] == 1 and len(doc["trials"]) == 10
+    assert all(set(p) >= {"success", "trials", "invalid"} for p in doc["policies"].values())
+    assert doc["objects"][0]["object"] == "cube"
+    # the bundled ensemble's cards record per-expert validation accuracy only once regenerated
+    assert doc["best_expert"] in doc["policies"]
+    assert "mcnemar_vs_best_expert" in doc["policies"]["grasp-image"]
+
+
+def test_trial_objects_a_model_trained_on_are_refused(capsys):
+    from ecnn.cli import main
+
+    # the bundled gates trained on gate-train objects 600-749
+    args = ["trial", "--objects", "random:600", "--poses", "1", "--arm", "hand"]
+    assert main([*args, "--policies", "gqcnn,constant"]) == 2
+    err = capsys.readouterr().err
+    assert "random:600" in err and "gate" in err and "--allow-overlap" in err
+    assert main([*args, "--policies", "gqcnn,constant", "--allow-overlap"]) == 0
+    out = capsys.readouterr().out
+    assert "| constant†‡ |" in out and "‡ overlap allowed" in out
+    assert "| gqcnn† |" in out  # its card omits the objects of its --init pre-training
+
+
+def _trials(outcomes):
+    """Trials of one object from ``{policy: [outcome per pose]}``."""
+    return [
+        {"object": "cube", "pose": k, "policy": p, "outcome": o}
+        for p, seq in outcomes.items()
+        for k, o in enumerate(seq)
+    ]
+
+
+def test_mcnemar_against_the_best_expert_on_paired_scenes():
+    ok, no, bad = "success", "failure", "invalid"
+    outcomes = {
+        "e1": [ok] * 3 + [no] * 7,
+        "e2": [no] * 2 + [ok] * 5 + [no] * 3,
+        "gate": [ok] * 9 + [bad],
+    }
+    settings = TrialSettings(objects="cube", poses=10)
+    out = summarize(_trials(outcomes), list(outcomes), ["cube"], settings, ["e1", "e2"])
+    assert out["best_expert"] == "e2" and out["best_expert_selected_on"] == "trials"
+    gate = out["policies"]["gate"]
+    assert (gate["success"], gate["trials"], gate["invalid"]) == (9, 10, 1)
+    test = gate["mcnemar_vs_best_expert"]
+    assert (test["a_only"], test["b_only"]) == (4, 0)  # scenes 0, 1, 7, 8; invalid is a failure
+    assert test["p_value"] == pytest.approx(2 / 2**4)
+    assert "mcnemar_vs_best_expert" not in out["policies"]["e2"]
+    text = markdown(out)
+    assert "| McNemar p vs e2 |" in text and "0.125 (4:0)" in text and "| invalid |" in text
+    picked = summarize(_trials(outcomes), list(outcomes), ["cube"], settings, ["e1", "e2"], "e1")
+    assert picked["best_expert"] == "e1" and picked["best_expert_selected_on"] == "gate-validation"
 
 
 def test_wilson_interval():

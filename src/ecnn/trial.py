@@ -188,6 +188,7 @@ def summarize(
                 out["policies"][p]["mcnemar_vs_best_expert"] = test
         out |= {"best_expert": best, "best_expert_selected_on": where}
     out |= {
+        "policy_order": policies,
         "settings": settings.__dict__,
         "trials_per_object": per_object,
         "trials_per_policy": per_object * len(objects),
@@ -201,8 +202,8 @@ def summarize(
 def markdown(result: dict[str, Any]) -> str:
     """The trial table as Markdown: successes per object (best policy of each row in bold),
     totals, Wilson intervals and the McNemar p-value against the best expert."""
-    policies = list(result["policies"])
-    stats = result["policies"]
+    policies = result.get("policy_order") or list(result["policies"])
+    stats = {p: result["policies"][p] for p in policies}
     head = [mark({"name": p, **stats[p]}) for p in policies]
     lines = ["| object | " + " | ".join(head) + " |", "|---" * (len(policies) + 1) + "|"]
     for entry in result["objects"]:

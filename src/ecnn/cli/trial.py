@@ -20,23 +20,28 @@ def _trial(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     files = ensemble_files(args.ensemble or [bundled()])
     ensembles = load_ensembles(files)
     first = ensembles[0]
+    policies = [
+        p.strip()
+        for p in (
+            args.policies.split(",") if args.policies else first.names + [e.kind for e in ensembles]
+        )
+        if p.strip()
+    ]
     cards = gate_records(files)
+    gates = {k: v for k, v in gate_provenances(files, cards, ensembles).items() if k in policies}
     leak = leak_check(
         [o.object_id for o in parse_objects(args.objects)],
-        first.experts,
-        gate_provenances(files, cards, ensembles),
+        first.experts if gates else [e for e in first.experts if e.name in policies],
+        gates,
         f"--objects {args.objects}",
         args.allow_overlap,
-    )
-    policies = (
-        args.policies.split(",") if args.policies else first.names + [e.kind for e in ensembles]
     )
     settings = TrialSettings(
         args.objects, args.poses, args.repeats, args.seed, args.arm, args.candidates
     )
     result = run_trials(
         ensembles,
-        [p.strip() for p in policies if p.strip()],
+        policies,
         settings,
         lambda jobs: tqdm(jobs, desc="trials", unit="scene", disable=None),
         chosen=validation_choice(cards, first.names),
