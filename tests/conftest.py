@@ -56,3 +56,51 @@ def make_scene(scene_id: str = "s0", seed: int = 0, size: int = 64, n_grasps: in
         grasp_info={"analytic": rng.uniform(0, 1, n_grasps)},
         meta={"seed": seed},
     )
+
+
+@pytest.fixture(autouse=True)
+def _json_output_matches_its_schema(monkeypatch):
+    """Every ``--json`` document a test makes ``ecnn`` print is validated against the schema
+    the package ships for that command (``ecnn.schemas``)."""
+    import ecnn.cli
+
+    real = ecnn.cli.run_command
+
+    def checked(args):
+        if getattr(args, "json", False):
+            handler = args.handler
+
+            def validating(a):
+                document, text = handler(a)
+                assert_matches_schema(a, document)
+                return document, text
+
+            args.handler = validating
+        return real(args)
+
+    monkeypatch.setattr(ecnn.cli, "run_command", checked)
+
+
+def assert_matches_schema(args, document) -> None:
+    """Validate a command's JSON document (as printed) against its shipped schema."""
+    import json
+    import os
+
+    from jsonschema import Draft202012Validator
+    from referencing import Registry, Resource
+
+    from ecnn import schemas
+
+    name = schemas.command_name(args)
+    printed = json.loads(json.dumps(document, sort_keys=True, default=str))
+    if os.environ.get("ECNN_RECORD"):
+        Path(os.environ["ECNN_RECORD"], f"{name}.json").write_text(json.dumps(printed, indent=1))
+    registry = Registry().with_resources(
+        (schemas.BASE + f"{n}.json", Resource.from_contents(schemas.load(n)))
+        for n in schemas.names()
+    )
+    validator = Draft202012Validator(schemas.load(name), registry=registry)
+    errors = sorted(validator.iter_errors(printed), key=lambda e: list(e.path))
+    assert not errors, f"ecnn {name} --json: " + "; ".join(
+        f"{'/'.join(map(str, e.path))}: {e.message[:200]}" for e in errors[:5]
+    )

@@ -1,25 +1,34 @@
-"""The main job at its quick size: every step runs and the report holds both tables."""
+"""The main job at its quick size: every step runs, the report holds the tables, and the
+``--json`` document has the specified shape (checked against its schema)."""
 
 from __future__ import annotations
 
-import json
+from ecnn.cli import build_parser
 
-from ecnn.cli import main
+from conftest import assert_matches_schema
 
 
-def test_quick_demo_prints_both_tables_and_writes_the_report(tmp_path, capsys):
-    assert main(["demo", "--quick", "--out", str(tmp_path)]) == 0
-    printed = capsys.readouterr().out
+def test_quick_demo_prints_both_tables_and_writes_the_report(tmp_path):
+    # one run gives both the JSON document and the text the command prints without --json
+    args = build_parser().parse_args(["demo", "--quick", "--out", str(tmp_path), "--json"])
+    doc, printed = args.handler(args)
+    assert_matches_schema(args, doc)
     assert "Accuracy on test objects" in printed and "Panda grasp trials" in printed
-    assert "| oracle |" in printed and "| total |" in printed
+    assert "| oracle (calibrated) |" in printed and "| total |" in printed
+    assert "| McNemar p vs " in printed and "oracle-best-or-fail" in printed
     report = (tmp_path / "report.md").read_text()
-    for heading in ("## Grasp classification accuracy", "## Panda grasp trials", "## Figures"):
+    for heading in (
+        "## Grasp classification accuracy",
+        "## Gate usage",
+        "## Panda grasp trials",
+        "## Figures",
+    ):
         assert heading in report
     assert "<table>" in (tmp_path / "report.html").read_text()
     for figure in ("accuracy.png", "gates.png"):
         assert (tmp_path / figure).stat().st_size > 5_000
-    result = json.loads((tmp_path / "demo.json").read_text())
-    rows = result["evaluation"]["rows"]
+    assert doc["report"] == str(tmp_path / "report.md")
+    rows = {r["name"]: r for r in doc["evaluate"]["rows"]}
     for name in (
         "ggcnn",
         "ggcnn-rgb",
@@ -31,7 +40,14 @@ def test_quick_demo_prints_both_tables_and_writes_the_report(tmp_path, capsys):
         "grasp-image",
         "calibrated",
         "stacking",
+        "always-fail",
         "oracle",
+        "oracle-best-or-fail",
     ):
         assert name in rows
-    assert sum(result["timings_s"].values()) < 180, result["timings_s"]
+    assert rows["oracle"]["calibrated"]  # the calibrated combiner provides the calibration
+    assert doc["evaluate"]["best_expert_selected_on"] == "gate-validation"
+    assert "gate_usage" in rows["grasp-image"] and "gate_usage" not in rows["stacking"]
+    trial = doc["trial"]
+    assert "mcnemar_vs_best_expert" in trial["policies"]["grasp-image"]
+    assert sum(doc["timings_s"].values()) < 180, doc["timings_s"]
