@@ -14,7 +14,7 @@ def test_quick_demo_prints_both_tables_and_writes_the_report(tmp_path):
     doc, printed = args.handler(args)
     assert_matches_schema(args, doc)
     assert "Accuracy on test objects" in printed and "Panda grasp trials" in printed
-    assert "| oracle (calibrated) |" in printed and "| total |" in printed
+    assert "| oracle† (calibrated) |" in printed and "| total |" in printed  # † gqcnn-sim-v1
     assert "| McNemar p vs " in printed and "oracle-best-or-fail" in printed
     report = (tmp_path / "report.md").read_text()
     for heading in (

@@ -50,9 +50,10 @@ def _markdown(result: dict[str, Any], figures: list[Path]) -> str:
         lines += [
             "## Gate usage",
             "",
-            "Mean weight of each expert on the test grasps (share of grasps on which it has the "
-            "largest weight), mean weight entropy in nats (the maximum is a uniform gate), and "
-            "the test scenes whose grasps do not all have the same top expert.",
+            "Mean weight of each expert on the test grasps (share of grasps on which it alone "
+            "has the largest weight; tied: grasps where several share it), mean weight entropy "
+            "in nats (the maximum is a uniform gate), and the test scenes whose grasps do not "
+            "all have the same top expert.",
             "",
             usage_table(ev),
             "",

@@ -131,20 +131,27 @@ def test_gate_usage_of_each_gate(setup):
     u = rows["average"]["gate_usage"]
     assert u["mean_weight"] == pytest.approx(dict.fromkeys(EXPERTS, 0.5))
     assert u["entropy"] == pytest.approx(np.log(2)) == pytest.approx(u["entropy_max"])
-    assert sum(u["top_share"].values()) == pytest.approx(1.0)
+    # averaging ties every grasp: no expert alone carries the largest weight
+    assert u["tied_share"] == 1.0 and not any(u["top_share"].values())
     assert u["mixed_scenes"] == 0 and u["scenes"] == 6
+    c = rows["constant"]["gate_usage"]
+    assert sum(c["top_share"].values()) + c["tied_share"] == pytest.approx(1.0)
     assert "| constant |" in usage_table(result)
 
 
 def test_gate_usage_figures():
     names = ["a", "b"]
-    scenes = [np.array([[0.9, 0.1], [0.2, 0.8]]), np.array([[0.6, 0.4], [0.7, 0.3]])]
+    scenes = [
+        np.array([[0.9, 0.1], [0.2, 0.8]]),
+        np.array([[0.6, 0.4], [0.7, 0.3]]),
+        np.array([[0.5, 0.5]]),
+    ]
     u = gate_usage(scenes, names)
-    assert u["mean_weight"] == pytest.approx({"a": 0.6, "b": 0.4})
-    assert u["top_share"] == {"a": 0.75, "b": 0.25}
-    h = [-(p * np.log(p) + (1 - p) * np.log(1 - p)) for p in (0.9, 0.2, 0.6, 0.7)]
+    assert u["mean_weight"] == pytest.approx({"a": 0.58, "b": 0.42})
+    assert u["top_share"] == {"a": 0.6, "b": 0.2} and u["tied_share"] == pytest.approx(0.2)
+    h = [-(p * np.log(p) + (1 - p) * np.log(1 - p)) for p in (0.9, 0.2, 0.6, 0.7, 0.5)]
     assert u["entropy"] == pytest.approx(np.mean(h))
-    assert u["mixed_scenes"] == 1
+    assert u["mixed_scenes"] == 1 and u["scenes"] == 3
 
 
 def test_overlapping_test_set_is_refused_then_marked(setup):

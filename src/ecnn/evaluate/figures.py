@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from ecnn.evaluate.usage import gate_weights_of
+from ecnn.evaluate.usage import gate_weights_of, top_experts
 from ecnn.fileio import atomic_path
 
 COLOURS = {"expert": "#7f8c8d", "combiner": "#2e86c1", "baseline": "#a93226", "oracle": "#d4ac0d"}
@@ -52,8 +52,8 @@ def mixed_scenes(dataset: Any, ensemble: Any) -> tuple[list[tuple[int, int]], np
         w = gate_weights_of(ensemble, sample, grasps) if len(grasps) else None
         if w is None:
             continue
-        top = w.argmax(axis=1)
-        counts += np.bincount(top, minlength=len(counts))
+        top = top_experts(w)
+        counts += np.bincount(top[top >= 0], minlength=len(counts))
         found.append((i, len(np.unique(top))))
     return found, counts
 

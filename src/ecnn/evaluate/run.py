@@ -259,9 +259,10 @@ def table(result: dict[str, Any]) -> str:
 
 
 def usage_table(result: dict[str, Any]) -> str:
-    """Gate usage as Markdown: per expert mean weight and top-expert share, mean entropy."""
+    """Gate usage as Markdown: per expert mean weight and top-expert share, the share of tied
+    grasps, mean entropy and the scenes that mix top experts."""
     names = result["experts"]
-    head = [*names, "entropy (max)", "mixed scenes"]
+    head = [*names, "tied", "entropy (max)", "mixed scenes"]
     lines = [
         "| gate | " + " | ".join(head) + " |",
         "|---" * (len(head) + 1) + "|",
@@ -272,6 +273,7 @@ def usage_table(result: dict[str, Any]) -> str:
             continue
         cells = [f"{u['mean_weight'][n]:.2f} ({u['top_share'][n]:.0%})" for n in names]
         cells += [
+            f"{u['tied_share']:.0%}",
             f"{u['entropy']:.3f} ({u['entropy_max']:.3f})",
             f"{u['mixed_scenes']}/{u['scenes']}",
         ]
