@@ -26,6 +26,8 @@ def test_same_scene_same_candidates_for_every_policy(ensembles):
     settings = TrialSettings(objects="cube", poses=2, seed=1, robot="hand", candidates=16)
     out = run_trials(ensembles, ["ggcnn", "gqcnn", "average", "constant"], settings)
     assert out["trials_per_policy"] == 2 and len(out["trials"]) == 8
+    picked = {(t["pose"], tuple(t["grasp"])) for t in out["trials"]}
+    assert out["executions"] == len(picked)  # one execution per distinct grasp of a scene
     assert all(out["policies"][p]["trials"] == 2 for p in out["policies"])
     [cube] = out["objects"]
     for policy, results in cube["results"].items():

@@ -4,8 +4,10 @@ For each object and pose one scene is drawn (seeded by ``(seed, object, pose)``)
 sees the same overhead RGB-D image and the same candidate set (antipodal samples on the depth
 image, without the object mask, plus each generative expert's proposals, their gripper depth
 set as the sampler sets it), picks its best
-candidate, and the robot executes it from the same saved simulator state. A policy is an expert
-alone (its own quality) or a combiner (the ensemble quality).
+candidate, and the robot executes it from the same saved simulator state; policies that pick the
+same candidate of a scene share its one execution, so their paired outcomes agree by
+construction. A policy is an expert alone (its own quality) or a combiner (the ensemble
+quality).
 """
 
 from __future__ import annotations
@@ -84,7 +86,7 @@ def run_trials(
     objects = parse_objects(settings.objects)
     base = ensembles[0]
     jobs = [(o, p) for o in range(len(objects)) for p in range(settings.poses * settings.repeats)]
-    trials = []
+    trials, executions = [], 0
     for o, pose in progress(jobs):
         spec = objects[o]
         rng = np.random.default_rng(np.random.SeedSequence([settings.seed, o, pose]))
@@ -103,12 +105,15 @@ def run_trials(
                 place=lambda g, d=sample.depth, cam=sim.camera: place_grasps(d, cam, g),
             )
             state = sim.save()
+            executed: dict[int, Any] = {}
             for policy, score in scorers.items():
                 q = score(sample, grasps, scored.experts)
                 best = int(np.argmax(q))
-                sim.restore(state)
-                pose_w = sim.camera.to_world(grasps[best : best + 1])[0]
-                result = robot.execute(pose_w, obj.body)
+                if best not in executed:
+                    sim.restore(state)
+                    pose_w = sim.camera.to_world(grasps[best : best + 1])[0]
+                    executed[best] = robot.execute(pose_w, obj.body)
+                result = executed[best]
                 trials.append(
                     {
                         "object": spec.object_id,
@@ -119,9 +124,10 @@ def run_trials(
                         "outcome": result.outcome.name.lower(),
                     }
                 )
+            executions += len(executed)
             if hasattr(robot, "close"):
                 robot.close()
-    return summarize(
+    result = summarize(
         trials,
         list(scorers),
         [o.object_id for o in objects],
@@ -130,6 +136,7 @@ def run_trials(
         chosen=chosen,
         leak=leak,
     )
+    return result | {"executions": executions}
 
 
 def best_expert(
