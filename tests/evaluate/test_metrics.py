@@ -10,6 +10,7 @@ from ecnn.evaluate.metrics import (
     balanced_accuracy,
     bootstrap,
     expected_calibration_error,
+    logloss,
     mcnemar,
     paired_difference,
     resamples,
@@ -25,6 +26,28 @@ def test_accuracy_counts_successes_and_failures():
     # 2 of 3 successes and 1 of 2 failures right
     assert balanced_accuracy(q, y) == pytest.approx((2 / 3 + 1 / 2) / 2)
     assert roc_auc(q, np.ones(5)) != roc_auc(q, np.ones(5))  # NaN with one class
+
+
+def test_metrics_agree_with_scikit_learn():
+    from sklearn.metrics import balanced_accuracy_score, log_loss, roc_auc_score
+
+    rng = np.random.default_rng(4)
+    for n in (8, 60, 500):
+        y = rng.integers(0, 2, n)
+        q = np.round(rng.uniform(0, 1, n), 2)  # ties, as rounded qualities have
+        if len(np.unique(y)) == 2:
+            assert roc_auc(q, y) == pytest.approx(roc_auc_score(y, q), abs=1e-12)
+        assert balanced_accuracy(q, y) == pytest.approx(balanced_accuracy_score(y == 1, q >= 0.5))
+        expected = log_loss(y, np.clip(q, 1e-6, 1 - 1e-6), labels=[0, 1])
+        assert logloss(q, y) == pytest.approx(expected, abs=1e-9)
+        edges = np.linspace(0, 1, 11)
+        which = np.clip(np.digitize(q, edges[1:-1]), 0, 9)
+        ece = sum(
+            (which == b).mean() * abs(q[which == b].mean() - y[which == b].mean())
+            for b in range(10)
+            if (which == b).any()
+        )
+        assert expected_calibration_error(q, y) == pytest.approx(ece, abs=1e-12)
 
 
 def test_ece_is_zero_when_calibrated_and_large_when_not():

@@ -10,8 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from scipy.stats import binomtest
-from sklearn.metrics import balanced_accuracy_score, log_loss, roc_auc_score
+from scipy.stats import binomtest, rankdata
 
 THRESHOLD = 0.5
 LEVEL = 0.95
@@ -23,30 +22,35 @@ def accuracy(q: np.ndarray, y: np.ndarray, threshold: float = THRESHOLD) -> floa
 
 
 def balanced_accuracy(q: np.ndarray, y: np.ndarray, threshold: float = THRESHOLD) -> float:
-    """Mean of the success and failure recalls."""
-    return float(balanced_accuracy_score(y == 1, q >= threshold))
+    """Mean of the success and failure recalls (the recall of a class absent is left out)."""
+    said, real = q >= threshold, y == 1
+    recalls = [np.mean(said[m] == want) for m, want in ((real, True), (~real, False)) if m.any()]
+    return float(np.mean(recalls))
 
 
 def roc_auc(q: np.ndarray, y: np.ndarray) -> float:
-    """Area under the ROC curve (NaN when only one class is present)."""
-    return float(roc_auc_score(y, q)) if len(np.unique(y)) == 2 else float("nan")
+    """Area under the ROC curve (NaN when only one class is present): the Mann-Whitney
+    probability that a success scores above a failure, ties counting half."""
+    real = y == 1
+    n_pos, n_neg = int(real.sum()), int((~real).sum())
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    ranks = rankdata(q)
+    return float((ranks[real].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
 def logloss(q: np.ndarray, y: np.ndarray) -> float:
-    """Binary cross-entropy of the qualities as probabilities."""
-    return float(log_loss(y, np.clip(q, 1e-6, 1 - 1e-6), labels=[0, 1]))
+    """Binary cross-entropy of the qualities as probabilities (clipped to [1e-6, 1 - 1e-6])."""
+    p = np.clip(q, 1e-6, 1 - 1e-6)
+    return float(-np.mean(np.where(y == 1, np.log(p), np.log1p(-p))))
 
 
 def expected_calibration_error(q: np.ndarray, y: np.ndarray, bins: int = 10) -> float:
     """ECE: bin-size-weighted gap between mean quality and success rate, 10 equal bins."""
-    edges = np.linspace(0, 1, bins + 1)
-    which = np.clip(np.digitize(q, edges[1:-1]), 0, bins - 1)
-    total = 0.0
-    for b in range(bins):
-        sel = which == b
-        if sel.any():
-            total += sel.mean() * abs(q[sel].mean() - (y[sel] == 1).mean())
-    return float(total)
+    which = np.clip(np.digitize(q, np.linspace(0, 1, bins + 1)[1:-1]), 0, bins - 1)
+    quality = np.bincount(which, weights=q, minlength=bins)
+    successes = np.bincount(which, weights=(y == 1).astype(np.float64), minlength=bins)
+    return float(np.abs(quality - successes).sum() / len(q))
 
 
 METRICS: dict[str, Callable[[np.ndarray, np.ndarray], float]] = {
