@@ -97,10 +97,10 @@ def test_trial_objects_a_model_trained_on_are_refused(capsys):
     assert "| gqcnn† |" in out  # its card omits the objects of its --init pre-training
 
 
-def _trials(outcomes):
+def _trials(outcomes, obj="cube"):
     """Trials of one object from ``{policy: [outcome per pose]}``."""
     return [
-        {"object": "cube", "pose": k, "policy": p, "outcome": o}
+        {"object": obj, "pose": k, "policy": p, "outcome": o}
         for p, seq in outcomes.items()
         for k, o in enumerate(seq)
     ]
@@ -126,6 +126,23 @@ def test_mcnemar_against_the_best_expert_on_paired_scenes():
     assert "| McNemar p vs e2 |" in text and "0.125 (4:0)" in text and "| invalid |" in text
     picked = summarize(_trials(outcomes), list(outcomes), ["cube"], settings, ["e1", "e2"], "e1")
     assert picked["best_expert"] == "e1" and picked["best_expert_selected_on"] == "gate-validation"
+    assert gate["rate_ci_objects"] is None  # one object: no interval over objects
+    assert gate["vs_best_expert"] == pytest.approx(0.9 - 0.5)
+
+
+def test_trial_intervals_resample_objects():
+    ok, no = "success", "failure"
+    # the gate wins every scene of the cube and none of the duck: per object all-or-nothing
+    trials = _trials({"e": [no] * 10, "gate": [ok] * 10}) + _trials(
+        {"e": [no] * 10, "gate": [no] * 10}, obj="duck"
+    )
+    settings = TrialSettings(objects="cube,duck", poses=10)
+    out = summarize(trials, ["e", "gate"], ["cube", "duck"], settings, ["e"])
+    gate = out["policies"]["gate"]
+    assert gate["rate"] == 0.5 and gate["rate_ci_objects"] == [0.0, 1.0]
+    assert gate["rate_ci"][0] > 0.25  # the Wilson interval treats the 20 scenes as independent
+    assert gate["vs_best_expert"] == 0.5 and gate["vs_best_expert_ci"] == [0.0, 1.0]
+    assert "| 95 % CI over objects |" in markdown(out)
 
 
 def test_wilson_interval():

@@ -20,7 +20,7 @@ import numpy as np
 
 from ecnn.ensemble import Ensemble
 from ecnn.errors import ConfigError
-from ecnn.evaluate.metrics import mcnemar
+from ecnn.evaluate.metrics import mcnemar, percentile_interval, resamples
 from ecnn.evaluate.provenance import footnotes, mark, row_flags
 from ecnn.sim.arm import PandaArm
 from ecnn.sim.hand import FloatingHand
@@ -30,6 +30,8 @@ from ecnn.sim.sampler import place_grasps, sample_grasps
 from ecnn.sim.scene import SimScene
 
 ROBOTS = ("panda", "hand")
+ROUNDS = 1000
+"""Bootstrap rounds of the trial intervals over objects."""
 
 
 @dataclass(frozen=True)
@@ -159,9 +161,11 @@ def summarize(
     chosen: str | None = None,
     leak: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Per policy successes, trials, invalid trials and the Wilson interval; per object each
-    trial's success in scene order; an exact McNemar test of every other policy against the
-    best expert (``experts`` among the policies) on the paired scenes. With ``leak`` (see
+    """Per policy successes, trials, invalid trials, the Wilson interval and a cluster-bootstrap
+    interval over objects (``rate_ci_objects``; None for one object); per object each trial's
+    success in scene order; against the best expert (``experts`` among the policies) an exact
+    McNemar test on the paired scenes and the rate difference with its paired object-bootstrap
+    interval. With ``leak`` (see
     :func:`~ecnn.evaluate.provenance.leak_check`) each policy carries its provenance flags."""
     per_object = settings.poses * settings.repeats
     success = Outcome.SUCCESS.name.lower()
@@ -185,14 +189,27 @@ def summarize(
             depends = [p] if p in experts else [*experts, p]
             out["policies"][p] |= row_flags(leak, depends)
     out["objects"] = [{"object": o, "results": results[o]} for o in objects]
+    paired = {
+        p: np.array([r for o in objects for r in results[o][p]], dtype=float) for p in policies
+    }
+    picks = resamples(np.repeat(np.arange(len(objects)), per_object), ROUNDS, settings.seed)
+
+    def over_objects(v: np.ndarray) -> list[float] | None:
+        return percentile_interval([v[k].mean() for k in picks]) if len(objects) > 1 else None
+
+    for p in policies:
+        out["policies"][p]["rate_ci_objects"] = over_objects(paired[p])
     candidates = [p for p in policies if p in experts]
     if candidates:
         best, where = best_expert(out, candidates, chosen if chosen in candidates else None)
-        paired = {p: [r for o in objects for r in results[o][p]] for p in policies}
         for p in policies:
             if p != best:
-                test = mcnemar(paired[p], paired[best])
-                out["policies"][p]["mcnemar_vs_best_expert"] = test
+                diff = paired[p] - paired[best]
+                out["policies"][p] |= {
+                    "mcnemar_vs_best_expert": mcnemar(paired[p] > 0, paired[best] > 0),
+                    "vs_best_expert": float(diff.mean()),
+                    "vs_best_expert_ci": over_objects(diff),
+                }
         out |= {"best_expert": best, "best_expert_selected_on": where}
     out |= {
         "policy_order": policies,
@@ -235,6 +252,12 @@ def markdown(result: dict[str, Any]) -> str:
         )
         + " |"
     )
+    if any(s.get("rate_ci_objects") for s in stats.values()):
+        lines.append(
+            "| 95 % CI over objects | "
+            + " | ".join(_interval(s.get("rate_ci_objects")) for s in stats.values())
+            + " |"
+        )
     if any(s["invalid"] for s in stats.values()):
         lines.append("| invalid | " + " | ".join(str(s["invalid"]) for s in stats.values()) + " |")
     if "best_expert" in result:
@@ -244,6 +267,13 @@ def markdown(result: dict[str, Any]) -> str:
             for p in policies
         ]
         lines.append(f"| McNemar p vs {best} | " + " | ".join(cells) + " |")
+        cells = [
+            ""
+            if p == best
+            else f"{stats[p]['vs_best_expert']:+.2f} {_interval(stats[p]['vs_best_expert_ci'])}"
+            for p in policies
+        ]
+        lines.append(f"| Δ rate vs {best}, 95 % CI over objects | " + " | ".join(cells) + " |")
         where = (
             "picked on the gates' validation objects"
             if result["best_expert_selected_on"] == "gate-validation"
@@ -254,6 +284,10 @@ def markdown(result: dict[str, Any]) -> str:
     notes = footnotes(result["leak_guard"]) if "leak_guard" in result else []
     lines += [""] + notes if notes and "best_expert" not in result else notes
     return "\n".join(lines)
+
+
+def _interval(ci: list[float] | None) -> str:
+    return "" if ci is None else f"[{ci[0]:.2f}, {ci[1]:.2f}]"
 
 
 def _p_value(test: dict[str, Any]) -> str:
