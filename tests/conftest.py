@@ -84,23 +84,27 @@ def _json_output_matches_its_schema(monkeypatch):
 def assert_matches_schema(args, document) -> None:
     """Validate a command's JSON document (as printed) against its shipped schema."""
     import json
-    import os
-
-    from jsonschema import Draft202012Validator
-    from referencing import Registry, Resource
 
     from ecnn import schemas
 
     name = schemas.command_name(args)
     printed = json.loads(json.dumps(document, sort_keys=True, default=str))
-    if os.environ.get("ECNN_RECORD"):
-        Path(os.environ["ECNN_RECORD"], f"{name}.json").write_text(json.dumps(printed, indent=1))
+    errors = sorted(schema_validator(name).iter_errors(printed), key=lambda e: list(e.path))
+    assert not errors, f"ecnn {name} --json: " + "; ".join(
+        f"{'/'.join(map(str, e.path))}: {e.message[:200]}" for e in errors[:5]
+    )
+
+
+def schema_validator(name: str):
+    """A draft 2020-12 validator of command ``name``'s schema, every shipped schema registered
+    (the demo's refers to the evaluate and trial schemas)."""
+    from jsonschema import Draft202012Validator
+    from referencing import Registry, Resource
+
+    from ecnn import schemas
+
     registry = Registry().with_resources(
         (schemas.BASE + f"{n}.json", Resource.from_contents(schemas.load(n)))
         for n in schemas.names()
     )
-    validator = Draft202012Validator(schemas.load(name), registry=registry)
-    errors = sorted(validator.iter_errors(printed), key=lambda e: list(e.path))
-    assert not errors, f"ecnn {name} --json: " + "; ".join(
-        f"{'/'.join(map(str, e.path))}: {e.message[:200]}" for e in errors[:5]
-    )
+    return Draft202012Validator(schemas.load(name), registry=registry)

@@ -8,10 +8,11 @@ import functools
 
 import pytest
 from jsonschema import Draft202012Validator
-from referencing import Registry, Resource
 
 from ecnn import schemas
 from ecnn.cli import build_parser, main
+
+from conftest import schema_validator
 
 
 def _leaf_commands(parser: argparse.ArgumentParser, prefix: str = "") -> list[str]:
@@ -27,14 +28,6 @@ def _leaf_commands(parser: argparse.ArgumentParser, prefix: str = "") -> list[st
         for cmd, sub in subs[0].choices.items()
         for name in _leaf_commands(sub, f"{prefix}-{cmd}" if prefix else cmd)
     ]
-
-
-def _validator(name: str) -> Draft202012Validator:
-    registry = Registry().with_resources(
-        (schemas.BASE + f"{n}.json", Resource.from_contents(schemas.load(n)))
-        for n in schemas.names()
-    )
-    return Draft202012Validator(schemas.load(name), registry=registry)
 
 
 def test_one_schema_per_command_with_json():
@@ -61,7 +54,7 @@ TRIAL = {"policies": {"gqcnn": {"success": 2, "trials": 3, "invalid": 0}},
 
 
 def test_the_specified_shapes_pass_and_the_old_ones_fail():
-    evaluate, trial, demo = (_validator(n) for n in ("evaluate", "trial", "demo"))
+    evaluate, trial, demo = (schema_validator(n) for n in ("evaluate", "trial", "demo"))
     assert evaluate.is_valid({"rows": [ROW]})
     old_rows = {"gqcnn": {"kind": "expert", "accuracy": {"value": 0.8, "low": 0.7, "high": 0.9}}}
     assert not evaluate.is_valid({"rows": old_rows})
@@ -73,7 +66,7 @@ def test_the_specified_shapes_pass_and_the_old_ones_fail():
     assert demo.is_valid({"evaluate": {"rows": [ROW]}, "trial": TRIAL, "report": "r/report.md"})
     assert not demo.is_valid({"evaluation": {"rows": [ROW]}, "trials": TRIAL, "report": "r"})
     assert not demo.is_valid({"evaluate": {"rows": {}}, "trial": TRIAL, "report": "r"})
-    predict = _validator("predict")
+    predict = schema_validator("predict")
     grasp = {"u": 1.0, "v": 2.0, "angle": 0.1, "width": 30.0, "quality": 0.9}
     assert predict.is_valid({"grasps": [grasp]})
     old = {"u": 1.0, "v": 2.0, "angle_rad": 0.1, "width_px": 30.0, "quality": 0.9}
