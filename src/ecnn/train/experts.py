@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 from ecnn.data import open_dataset
 from ecnn.errors import ConfigError
+from ecnn.evaluate.provenance import inherit
 from ecnn.experts import registry
 from ecnn.experts.adapters import GraspCropAdapter, ImageAdapter
 from ecnn.experts.calibration import calibration_report
@@ -381,6 +382,7 @@ class Trainer:
         if self.best_state is not None:
             self.net.load_state_dict(self.best_state)
         calibration = self._calibrate() if self.rank == 0 else None
+        object_ids, provenance = inherit(self.object_ids, self.init.card if self.init else None)
         card = {
             "expert": c.expert,
             "command": c.command,
@@ -395,7 +397,8 @@ class Trainer:
                 "objects": c.objects,
                 "max_scenes": c.max_scenes,
             },
-            "object_ids": self.object_ids,
+            "object_ids": object_ids,
+            "provenance": provenance,
             "epochs": {"run": state["epoch"], "best": state["best_epoch"], "max": c.epochs},
             "validation": state["best"],
             "calibration": calibration,

@@ -304,6 +304,7 @@ def train_gate(config: GateTrainConfig) -> dict[str, Any]:
             "accuracy": accuracy(predicted, val.y),
             "epochs": len(history),
             "weights": spread,
+            "experts": {n: accuracy(val.q[:, k], val.y) for k, n in enumerate(config.experts)},
         },
         "history": history,
     }
