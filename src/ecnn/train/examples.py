@@ -28,11 +28,13 @@ LABELS = ("analytic", "physics")
 
 @dataclass(frozen=True)
 class MapExample:
-    """One generative training example: network image, target maps, true grasps (network px)."""
+    """One generative training example: network image, target maps, and the labelled grasps in
+    network pixels (``truth`` the successes, ``failures`` the failures)."""
 
     image: np.ndarray
     maps: np.ndarray
     truth: GraspBatch
+    failures: GraspBatch
 
 
 class MapExamples:
@@ -95,6 +97,7 @@ class MapExamples:
             image,
             grasp_maps(positives, (self.size, self.size), negatives),
             GraspBatch.from_rectangles(positives),
+            GraspBatch.from_rectangles(negatives),
         )
 
     def batch(self, positions: Sequence[int], epoch: int) -> tuple[torch.Tensor, torch.Tensor]:

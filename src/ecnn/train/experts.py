@@ -36,7 +36,7 @@ from ecnn.sim.analytic import ROBUST_THRESHOLD
 from ecnn.train.checkpoint import load_checkpoint, save_checkpoint
 from ecnn.train.examples import CropExamples, MapExamples, grasp_labels
 from ecnn.train.scenes import select_scenes
-from ecnn.train.validate import classifier_metrics, map_hits
+from ecnn.train.validate import classifier_metrics, map_hits, map_readouts
 
 log = logging.getLogger(__name__)
 
@@ -278,8 +278,10 @@ class Trainer:
     def validate(self) -> dict[str, float]:
         """Validation metrics on the whole validation set (gathered over processes).
 
-        ``score`` is the one early stopping and model selection use: the detection accuracy of
-        generative experts, GQ-CNN's AUC (its accuracy where the AUC is undefined).
+        ``score`` is the one early stopping and model selection use: the ROC AUC of the read-out
+        over the validation scenes' labelled grasps for generative experts (their top-1
+        detection accuracy where the AUC is undefined; with dozens of positives per scene it
+        saturates), GQ-CNN's AUC (its accuracy where the AUC is undefined).
         """
         self.model.eval()
         mine = list(range(self.rank, len(self.val_set), self.world))
@@ -289,15 +291,23 @@ class Trainer:
             if self.generative:
                 examples = [self.val_set.example(p) for p in positions]
                 outputs, _ = self._forward(self.val_set.stack(examples))
-                results.extend(map_hits(outputs, [e.truth for e in examples]))
+                truths = [e.truth for e in examples]
+                hits = map_hits(outputs, truths)
+                read = map_readouts(outputs, truths, [e.failures for e in examples])
+                results.append((hits, read))
             else:
                 outputs, labels = self._forward(self.val_set.batch(positions, 0))
                 p = torch.softmax(outputs.double(), dim=1)[:, 1].cpu().numpy()
                 results.extend(zip(p.tolist(), labels.cpu().tolist(), strict=True))
         results = _gather(results, self.world)
         if self.generative:
-            accuracy = float(np.mean(results)) if results else math.nan
-            return {"detection_accuracy": accuracy, "score": accuracy}
+            hits = [h for part, _ in results for h in part]
+            read = [r for _, part in results for r in part]
+            accuracy = float(np.mean(hits)) if hits else math.nan
+            scores, labels = (np.array(x) for x in zip(*read, strict=True)) if read else ([], [])
+            metrics = classifier_metrics(np.asarray(scores), np.asarray(labels))
+            score = accuracy if math.isnan(metrics["auc"]) else metrics["auc"]
+            return {"detection_accuracy": accuracy, "readout_auc": metrics["auc"], "score": score}
         scores, labels = (np.array(x) for x in zip(*results, strict=True)) if results else ([], [])
         metrics = classifier_metrics(np.asarray(scores), np.asarray(labels))
         score = metrics["auc"] if not math.isnan(metrics["auc"]) else metrics["accuracy"]

@@ -8,6 +8,8 @@ import numpy as np
 import torch
 from scipy import ndimage
 
+from ecnn.experts.adapters import ImageTransform
+from ecnn.experts.maps import MapReadout
 from ecnn.grasp import GraspBatch, matches
 from ecnn.train.targets import WIDTH_SCALE
 
@@ -31,6 +33,22 @@ def map_hits(outputs: Sequence[torch.Tensor], truths: Sequence[GraspBatch]) -> l
     return [
         bool(len(t)) and matches(best_grasp([m[i] for m in maps]), t) for i, t in enumerate(truths)
     ]
+
+
+def map_readouts(
+    outputs: Sequence[torch.Tensor], truths: Sequence[GraspBatch], failures: Sequence[GraspBatch]
+) -> list[tuple[float, int]]:
+    """(read-out score, label) of every labelled grasp (network pixels) on the network's maps,
+    as the expert's output adapter reads them (uncalibrated)."""
+    size = outputs[0].shape[-1]
+    readout = MapReadout()
+    identity = ImageTransform(0, 0, size, size)
+    maps = readout.maps(tuple(o.detach().cpu() for o in outputs), [identity] * len(truths))
+    pairs: list[tuple[float, int]] = []
+    for m, good, bad in zip(maps, truths, failures, strict=True):
+        pairs += [(float(s), 1) for s in readout.read(m, good)]
+        pairs += [(float(s), 0) for s in readout.read(m, bad)]
+    return pairs
 
 
 def auc(scores: np.ndarray, labels: np.ndarray) -> float:
