@@ -11,30 +11,50 @@ from ecnn.fileio import write_bytes
 from ecnn.trial import markdown
 
 
+def _data_rows(domain: str, generated: dict[str, Any]) -> list[str]:
+    return [
+        f"| {domain} | {name} | {g['scenes']} | {g['grasps']} | "
+        f"{g['success_rate_antipodal']:.3f} | {g['success_rate_random']:.3f} | "
+        f"{g['invalid']:.3f} |"
+        for name, g in generated.items()
+    ]
+
+
+def _diversity(ev: dict[str, Any]) -> str:
+    d = ev.get("diversity")
+    if not d:
+        return ""
+    low, high = d["share_ci"]
+    return (
+        f"Diversity: on {d['share']:.3f} [{low:.3f}, {high:.3f}] of the test grasps the best "
+        f"expert ({ev['best_expert']}) is wrong and another calibrated expert is right."
+    )
+
+
 def _markdown(result: dict[str, Any], figures: list[Path]) -> str:
     ev, tr = result["evaluation"], result["trials"]
-    gen = result["generated"]
+    control = result.get("control")
     lines = [
         "# ecnn demo report",
         "",
         f"Seed {result['seed']}{', quick size' if result['quick'] else ''}. Test objects are "
         "random_urdfs 750-899, gate-train objects 600-749, expert-train objects 000-599; the "
-        "hold-out 900-999 is not used.",
+        "hold-out 900-999 is not used. The experts come from their own source domains (their "
+        "model cards); the gates train on the deployment domain's gate-train set only.",
         "",
         "## Data",
         "",
-        "| set | scenes | grasps | antipodal success | random success | invalid |",
-        "|---|---|---|---|---|---|",
+        "| domain | set | scenes | grasps | antipodal success | random success | invalid |",
+        "|---|---|---|---|---|---|---|",
+        *_data_rows("deployment", result["generated"]),
+        *(_data_rows("control", control["generated"]) if control else []),
     ]
-    for name, g in gen.items():
-        lines.append(
-            f"| {name} | {g['scenes']} | {g['grasps']} | "
-            f"{g['success_rate_antipodal']:.3f} | {g['success_rate_random']:.3f} | "
-            f"{g['invalid']:.3f} |"
-        )
+    domain = result.get("domain", {}).get("description", "")
     lines += [
         "",
-        "## Grasp classification accuracy (paper Fig. 3)",
+        "## Grasp classification accuracy, deployment domain (paper Fig. 3)",
+        "",
+        f"Deployment domain: {domain}." if domain else "",
         "",
         f"{ev['grasps']} labelled grasps in {ev['scenes']} test scenes of {ev['objects']} "
         f"objects ({ev['positives']} successes); {ev['interval']}. The last column is the "
@@ -45,7 +65,22 @@ def _markdown(result: dict[str, Any], figures: list[Path]) -> str:
         "",
         table(ev),
         "",
+        _diversity(ev),
+        "",
     ]
+    if control:
+        cev = control["evaluation"]
+        lines += [
+            "## Control domain",
+            "",
+            f"{control['domain']['description']}: the same experts, combiners trained on this "
+            f"domain's gate-train set; {cev['grasps']} grasps in {cev['scenes']} test scenes.",
+            "",
+            table(cev),
+            "",
+            _diversity(cev),
+            "",
+        ]
     if any("gate_usage" in r for r in ev["rows"]):
         lines += [
             "## Gate usage",

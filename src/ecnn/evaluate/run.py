@@ -8,7 +8,10 @@ the best expert by a paired bootstrap of the accuracy difference; the best exper
 with the highest accuracy on the gates' validation objects where an ensemble card records it,
 otherwise (marked) the best on test. The oracle counts a grasp as right when any calibrated
 expert is; beside it the oracle of {best expert, always-fail} shows how much of that bound an
-expert that never says "success" would give.
+expert that never says "success" would give. Baselines (for example the best expert fine-tuned
+on the gate-train data) are scored beside them and compared the same way. The diversity figure
+is the share of grasps on which the best expert is wrong and at least one other (calibrated)
+expert is right, overall and per object.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from ecnn.errors import ConfigError
 from ecnn.evaluate.metrics import METRICS, bootstrap, paired_difference, summarize
 from ecnn.evaluate.provenance import footnotes, gate_provenance, leak_check, mark, row_flags
 from ecnn.evaluate.usage import gate_usage
-from ecnn.experts.base import GenerativeExpert
+from ecnn.experts.base import Expert, GenerativeExpert
 from ecnn.fileio import read_json
 from ecnn.gating.calibration import oracle_correct
 from ecnn.grasp import GraspBatch, detection_accuracy
@@ -102,9 +105,11 @@ def evaluate(
     seed: int = 0,
     detection: bool = True,
     allow_overlap: bool = False,
+    baselines: dict[str, Expert] | None = None,
 ) -> dict[str, Any]:
-    """Rows of metrics for every expert, every combiner, the always-fail baseline and the two
-    oracle bounds on the dataset ``data``; refuses test objects a model used (see
+    """Rows of metrics for every expert, every combiner, the always-fail baseline, each of
+    ``baselines`` (name -> expert) and the two oracle bounds on the dataset ``data``, and the
+    experts' diversity; refuses test objects a model used (see
     :func:`~ecnn.evaluate.provenance.leak_check`) unless ``allow_overlap``."""
     files = ensemble_files(ensemble_paths)
     dataset = open_dataset(data)
@@ -144,7 +149,15 @@ def evaluate(
             r["gate_usage"] = gate_usage([s.weights for s in scored], names)
         rows.append(r)
     rows.append(row("always-fail", "baseline", np.zeros(len(y)), row_flags(leak, [])))
+    for name, expert in (baselines or {}).items():
+        own = leak_check(dataset.object_ids, [expert], {}, f"--data {data}", allow_overlap)
+        quality = np.concatenate([expert.score(dataset[i], g) for i, g, _ in per_scene])
+        r = row(name, "baseline", quality, row_flags(own, [expert.name]))
+        diff, ci = paired_difference(quality, q_best, y, objects, rounds, seed)
+        rows.append(r | {"vs_best_expert": diff, "vs_best_expert_ci": ci})
+        leak["models"][name] = own["models"][expert.name]
     rows += _oracles(ensembles, q, y, objects, names, best, rounds, seed, common, leak)
+    seen = _calibrated(ensembles, q)
     result: dict[str, Any] = {
         "data": str(data),
         **common,
@@ -156,10 +169,30 @@ def evaluate(
         "best_expert_selected_on": ON_VALIDATION if chosen else ON_TEST,
         "interval": f"95 % cluster bootstrap over test objects, {rounds} rounds, seed {seed}",
         "leak_guard": leak,
+        "diversity": diversity(seen, y, objects, names.index(best), rounds, seed),
     }
     if detection:
         result["detection"] = _detection(dataset, ensembles[0], per_scene)
     return result
+
+
+def _calibrated(ensembles: list[Ensemble], q: np.ndarray) -> np.ndarray:
+    """Expert qualities through the first ensemble's Platt calibration that has one."""
+    calibration = next((e.calibration for e in ensembles if e.calibration is not None), None)
+    return q if calibration is None else calibration(q)
+
+
+def diversity(
+    q: np.ndarray, y: np.ndarray, objects: np.ndarray, best: int, rounds: int, seed: int
+) -> dict[str, Any]:
+    """Share of grasps on which expert ``best`` is wrong and another expert is right (at 0.5),
+    with its object-bootstrap interval, and per object."""
+    right = (q >= 0.5) == (np.asarray(y)[:, None] == 1)
+    others = np.delete(right, best, axis=1).any(axis=1)
+    rescued = (~right[:, best] & others).astype(float)
+    value, ci = bootstrap(lambda r, _y: float(np.mean(r)), rescued, y, objects, rounds, seed)
+    by_object = {str(o): float(rescued[objects == o].mean()) for o in np.unique(objects)}
+    return {"share": value, "share_ci": ci, "by_object": by_object}
 
 
 def _oracles(
@@ -177,7 +210,7 @@ def _oracles(
     """The oracle over the (calibrated, where an ensemble has calibration) experts and the
     oracle of {best expert, always-fail}."""
     calibration = next((e.calibration for e in ensembles if e.calibration is not None), None)
-    seen = q if calibration is None else calibration(q)
+    seen = _calibrated(ensembles, q)
     k = names.index(best)
     members = {
         "oracle": (seen, names),
