@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import re
+
 from ecnn.cli import build_parser
 
 from conftest import assert_matches_schema
@@ -13,12 +15,14 @@ def test_quick_demo_prints_both_tables_and_writes_the_report(tmp_path):
     args = build_parser().parse_args(["demo", "--quick", "--out", str(tmp_path), "--json"])
     doc, printed = args.handler(args)
     assert_matches_schema(args, doc)
-    assert "Accuracy on test objects" in printed and "Panda grasp trials" in printed
-    assert "| oracle† (calibrated) |" in printed and "| total |" in printed  # † gqcnn-sim-v1
+    assert "Deployment domain" in printed and "Control domain" in printed
+    assert "Panda grasp trials" in printed and "| total |" in printed
+    assert re.search(r"\| oracle.? \(calibrated\) \|", printed)
     assert "| McNemar p vs " in printed and "oracle-best-or-fail" in printed
     report = (tmp_path / "report.md").read_text()
     for heading in (
         "## Grasp classification accuracy",
+        "## Control domain",
         "## Gate usage",
         "## Panda grasp trials",
         "## Figures",
@@ -45,6 +49,12 @@ def test_quick_demo_prints_both_tables_and_writes_the_report(tmp_path):
         "oracle-best-or-fail",
     ):
         assert name in rows
+    tuned = [r for r in rows.values() if r["name"].endswith("-finetuned")]
+    assert len(tuned) == 1 and tuned[0]["kind"] == "baseline" and "vs_best_expert" in tuned[0]
+    assert 0 <= doc["evaluate"]["diversity"]["share"] <= 1
+    assert doc["domain"]["robot"] == "arm" and doc["domain"]["sensor"] == "realsense"
+    assert doc["control"]["domain"]["robot"] == "hand"
+    assert {r["name"] for r in doc["control"]["evaluation"]["rows"]} >= {"gqcnn", "grasp-image"}
     assert rows["oracle"]["calibrated"]  # the calibrated combiner provides the calibration
     assert doc["evaluate"]["best_expert_selected_on"] == "gate-validation"
     assert "gate_usage" in rows["grasp-image"] and "gate_usage" not in rows["stacking"]

@@ -43,6 +43,9 @@ def _import(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         "source_file": published.source,
         "source_sha256": published.sha256,
         "command": f"ecnn weights import grconvnet {args.path} --out {args.out}",
+        # trained on the Cornell dataset by its authors: none of the simulator's objects
+        "object_ids": {"train": [], "validation": []},
+        "provenance": {"complete": True, "source": "published weights (Cornell grasp dataset)"},
         **ORIGIN["grconvnet"],
     }
     weights = save_weights(expert, out, card)
