@@ -52,13 +52,13 @@ train() {  # train NAME ARGS...: resume when a checkpoint exists
 }
 
 lane_depth() {
-  train ggcnn --epochs 30 --patience 6
-  train gqcnn --epochs 15 --patience 4 --batch-size 64
+  train ggcnn --epochs 14 --patience 4
+  train gqcnn --epochs 8 --patience 3 --batch-size 64
 }
 
 lane_rgb() {
-  train ggcnn-rgb --epochs 30 --patience 6
-  train grconvnet --init runs/grconvnet-cornell.safetensors --epochs 12 --patience 4 --lr 2e-4
+  train ggcnn-rgb --epochs 14 --patience 4
+  train grconvnet --init runs/grconvnet-cornell.safetensors --epochs 6 --patience 3 --lr 2e-4
 }
 
 lane_depth & a=$!
