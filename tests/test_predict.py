@@ -50,7 +50,9 @@ def test_cornell_sample_with_published_grconvnet(shared_data, tmp_path, capsys):
     # on the remote control (dark body around column 260-300, rows 250-360 of the image)
     assert 255 <= best["u"] <= 305 and 245 <= best["v"] <= 365
     assert best["quality"] >= max(g["quality"] for g in doc["grasps"])
-    assert len(best["position_m"]) == 3 and best["opening_m"] > 0
+    assert set(best) >= {"u", "v", "angle", "width", "quality", "depth", "width_m", "robot"}
+    assert doc["frame"] == "world"  # the preset's own (top-down) extrinsics
+    assert len(best["robot"]["position"]) == 3 and best["robot"]["width"] > 0
     assert overlay.stat().st_size > 10_000
 
 
@@ -63,7 +65,7 @@ def test_ensemble_prediction_is_sorted_and_in_the_image(tmp_path):
     out = predict(obs, ens, candidates=40, proposals=2)
     assert np.all(np.diff(out.grasps.quality) <= 1e-12)
     assert np.all((out.grasps.u >= 0) & (out.grasps.u < 300))
-    assert "position_m" not in out.to_dict(3)["grasps"][0]
+    assert "robot" not in out.to_dict(3)["grasps"][0]
 
 
 def test_bad_input(tmp_path, capsys):

@@ -196,16 +196,22 @@ class Camera:
         z = cam[..., 2]
         return cam[..., 0] / z * i.fx + i.cx, cam[..., 1] / z * i.fy + i.cy, z
 
-    def to_world(self, grasps: GraspBatch) -> list[GripperPose]:
-        """Top-down gripper poses of image grasps (centre at its depth, jaws at that depth)."""
+    def jaw_points(self, grasps: GraspBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World points ``(N, 3)`` of each grasp's centre and of its two jaw ends (half the width
+        either side along the grasp angle), all at the grasp depth."""
         a = np.stack([np.cos(grasps.angle), -np.sin(grasps.angle)], axis=1)
         half = a * (grasps.width / 2)[:, None]
         centre = self.deproject(grasps.u, grasps.v, grasps.depth)
-        ends = [
+        low, high = (
             self.deproject(grasps.u + s * half[:, 0], grasps.v + s * half[:, 1], grasps.depth)
             for s in (-1.0, 1.0)
-        ]
-        axis = ends[1] - ends[0]
+        )
+        return centre, low, high
+
+    def to_world(self, grasps: GraspBatch) -> list[GripperPose]:
+        """Top-down gripper poses of image grasps (centre at its depth, jaws at that depth)."""
+        centre, low, high = self.jaw_points(grasps)
+        axis = high - low
         yaw = np.arctan2(axis[:, 1], axis[:, 0])
         opening = np.linalg.norm(axis, axis=1)
         return [

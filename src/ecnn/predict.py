@@ -1,5 +1,6 @@
 """The best grasps on one RGB-D image: candidates from the antipodal sampler plus generative
-proposals, scored by an ensemble or a single expert; image pixels and, given a camera, metres."""
+proposals, scored by an ensemble or a single expert; image pixels and, given a camera, gripper
+poses in the robot's base frame (:mod:`ecnn.robot`)."""
 
 from __future__ import annotations
 
@@ -11,14 +12,17 @@ import cv2
 import numpy as np
 
 from ecnn.camera import Camera
-from ecnn.data.images import read_depth, read_rgb
+from ecnn.data.images import Source, read_depth, read_rgb
 from ecnn.data.sample import Sample, check_images
-from ecnn.ensemble import Ensemble
+from ecnn.ensemble import Ensemble, bundled
 from ecnn.errors import ConfigError, ImageError
+from ecnn.experts import create
 from ecnn.experts.adapters import fill_invalid_depth
 from ecnn.experts.base import Expert, GenerativeExpert
 from ecnn.fileio import atomic_path
 from ecnn.grasp import GraspBatch
+from ecnn.robot import robot_grasps
+from ecnn.sensors import CameraInfo
 from ecnn.sim.sampler import place_grasps, sample_grasps
 
 PRESET_BY_SIZE = {(300, 300): "sim", (480, 640): "realsense"}
@@ -26,46 +30,90 @@ PRESET_BY_SIZE = {(300, 300): "sim", (480, 640): "realsense"}
 
 @dataclass
 class Prediction:
-    """Grasps best first (observation pixels), their world poses when a camera is known."""
+    """Grasps best first (observation pixels); with a camera, their gripper poses in ``frame``:
+    ``base`` (the ``--extrinsics`` frame), ``camera`` (its optical frame: a camera_info without
+    extrinsics) or ``world`` (a preset's or camera JSON's own extrinsics)."""
 
     grasps: GraspBatch
     camera: Camera | None
     candidates: int
+    frame: str = "world"
 
     def to_dict(self, top: int) -> dict[str, Any]:
-        """JSON-friendly description of the ``top`` best grasps."""
+        """The ``predict --json`` document of the ``top`` best grasps."""
+        best = self.grasps[:top]
+        poses = robot_grasps(self.camera, best) if self.camera is not None else None
         rows = []
-        poses = self.camera.to_world(self.grasps[:top]) if self.camera is not None else None
-        for k, g in enumerate(self.grasps[:top]):
+        for k, g in enumerate(best):
             row: dict[str, Any] = {
                 "u": g.u,
                 "v": g.v,
-                "depth_m": g.depth,
-                "width_px": g.width,
-                "angle_rad": g.angle,
+                "angle": g.angle,
+                "width": g.width,
                 "quality": g.quality,
+                "depth": g.depth,
             }
             if poses is not None:
-                row |= {
-                    "position_m": poses[k].position.tolist(),
-                    "yaw_rad": poses[k].yaw,
-                    "opening_m": poses[k].opening,
-                }
+                row["width_m"] = poses[k].width
+                row["robot"] = poses[k].to_dict()
             rows.append(row)
-        return {"candidates": self.candidates, "grasps": rows}
+        doc: dict[str, Any] = {"candidates": self.candidates, "grasps": rows}
+        if poses is not None:
+            doc["frame"] = self.frame
+        return doc
 
 
-def load_observation(rgb: str | Path, depth: str | Path, camera: Camera | None) -> Sample:
-    """An observation from an RGB file and a float depth TIFF (metres); holes are inpainted."""
-    image = read_rgb(rgb)
-    d = read_depth(depth)
+def load_observation(
+    rgb: Source,
+    depth: Source,
+    camera: CameraInfo | Camera | None = None,
+    extrinsics: np.ndarray | None = None,
+    depth_scale: float | None = None,
+    names: tuple[str, str] | None = None,
+) -> Sample:
+    """An observation from an RGB file and a depth file (see :func:`read_depth` for units),
+    undistorted when the camera has lens distortion; holes are inpainted.
+
+    ``extrinsics`` (camera-to-base) replaces the camera's own; ``names`` are what to call byte
+    inputs in errors.
+    """
+    rgb_name, depth_name = names or (None, None)
+    image = read_rgb(rgb, rgb_name)
+    d = read_depth(depth, depth_scale, depth_name)
+    where = depth_name or (None if isinstance(depth, bytes) else depth)
     if d.shape != image.shape[:2]:
-        raise ImageError(f"depth is {d.shape} but the RGB image {rgb} is {image.shape[:2]}", depth)
-    d = fill_invalid_depth(d, source=str(depth))
-    check_images(image, d, source=depth)
-    if camera is not None and (camera.height, camera.width) != d.shape:
-        raise ConfigError(f"--camera is {camera.height}x{camera.width}, the image {d.shape}")
-    return Sample(image, d, Path(rgb).stem, camera=camera)
+        raise ImageError(f"depth is {d.shape} but the RGB image is {image.shape[:2]}", where)
+    cam, frame = None, "world"
+    if camera is not None:
+        info = (
+            camera
+            if isinstance(camera, CameraInfo)
+            else CameraInfo(camera.intrinsics, extrinsics=camera.extrinsics)
+        )
+        info = info.fit(*d.shape)
+        if extrinsics is not None:
+            info, frame = info.with_extrinsics(extrinsics), "base"
+        elif np.array_equal(info.extrinsics, np.eye(4)):
+            frame = "camera"
+        image, d = info.undistort(image, d)
+        cam = info.camera
+    elif extrinsics is not None:
+        raise ConfigError("--extrinsics needs --camera (the intrinsics of the image)")
+    d = fill_invalid_depth(d, source=str(where or ""))
+    check_images(image, d, source=where)
+    stem = Path(rgb_name or (rgb if not isinstance(rgb, bytes) else "upload")).stem
+    return Sample(image, d, stem, camera=cam, meta={"frame": frame})
+
+
+def load_scorer(
+    ensemble: str | Path | None = None, expert: str | None = None, weights: str | None = None
+) -> Ensemble | Expert:
+    """An ensemble file (default: the bundled grasp-image ensemble) or one expert by name."""
+    if ensemble is not None and expert is not None:
+        raise ConfigError("give one of --ensemble FILE and --expert NAME, not both")
+    if expert is not None:
+        return create(expert, weights=weights)
+    return Ensemble.load(ensemble or bundled("grasp-image"))
 
 
 def default_camera(shape: tuple[int, int]) -> Camera:
@@ -87,6 +135,7 @@ def predict(
 ) -> Prediction:
     """Sample candidates, add generative proposals, score them all; best first."""
     camera = observation.camera or default_camera(observation.shape)
+    frame = observation.meta.get("frame", "world")
     rng = np.random.default_rng(seed)
     cand, _ = sample_grasps(observation.depth, camera, candidates, rng, observation.mask)
 
@@ -95,14 +144,15 @@ def predict(
 
     if isinstance(scorer, Ensemble):
         grasps, _ = scorer.propose(observation, cand, proposals, place)
-        return Prediction(grasps, observation.camera, len(grasps))
+        return Prediction(grasps, observation.camera, len(grasps), frame)
     if isinstance(scorer, GenerativeExpert):
         maps = scorer.maps(observation)
         cand = GraspBatch.concat([cand, place(scorer.propose(observation, proposals, maps))])
         q = scorer.read_out(maps, cand)
     else:
         q = scorer.score(observation, cand)
-    return Prediction(cand.with_quality(q).top(len(cand)), observation.camera, len(cand))
+    ranked = cand.with_quality(q).top(len(cand))
+    return Prediction(ranked, observation.camera, len(cand), frame)
 
 
 def draw_overlay(observation: Sample, grasps: GraspBatch, path: str | Path, top: int = 5) -> Path:

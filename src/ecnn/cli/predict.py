@@ -3,62 +3,72 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import Any
 
 from ecnn.cli.common import add_command
 
 
-def _camera(value: str | None) -> Any:
-    from ecnn.camera import Camera
-
-    if value is None:
-        return None
-    return Camera.load(value) if Path(value).suffix == ".json" else Camera.preset(value)
-
-
 def _predict(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
-    from ecnn.ensemble import Ensemble, bundled
-    from ecnn.errors import ConfigError
-    from ecnn.experts import create
-    from ecnn.predict import draw_overlay, load_observation, predict
+    from ecnn.predict import draw_overlay, load_observation, load_scorer, predict
+    from ecnn.sensors import read_camera, read_extrinsics
 
-    if args.ensemble is not None and args.expert is not None:
-        raise ConfigError("give one of --ensemble FILE and --expert NAME, not both")
-    if args.expert is not None:
-        scorer = create(args.expert, weights=args.weights)
-    else:
-        scorer = Ensemble.load(args.ensemble or bundled("grasp-image"))
-    obs = load_observation(args.rgb, args.depth, _camera(args.camera))
+    scorer = load_scorer(args.ensemble, args.expert, args.weights)
+    camera = None if args.camera is None else read_camera(args.camera)
+    extrinsics = None if args.extrinsics is None else read_extrinsics(args.extrinsics)
+    obs = load_observation(args.rgb, args.depth, camera, extrinsics, args.depth_scale)
     result = predict(obs, scorer, args.candidates, args.proposals, args.seed)
     doc = {"rgb": args.rgb, "depth": args.depth, **result.to_dict(args.top)}
     if args.overlay:
         doc["overlay"] = str(draw_overlay(obs, result.grasps, args.overlay, args.top))
-    lines = []
-    for g in doc["grasps"]:
-        where = (
-            f" -> ({', '.join(f'{x:.3f}' for x in g['position_m'])}) m, yaw "
-            f"{g['yaw_rad']:.2f} rad, opening {1000 * g['opening_m']:.1f} mm"
-            if "position_m" in g
-            else ""
-        )
-        lines.append(
-            f"q {g['quality']:.3f} at ({g['u']:.1f}, {g['v']:.1f}) px, angle "
-            f"{g['angle_rad']:.2f} rad, width {g['width_px']:.1f} px{where}"
-        )
+    lines = [text_line(g) for g in doc["grasps"]]
     return doc, "\n".join(lines)
+
+
+def add_sensor_arguments(p: argparse.ArgumentParser) -> None:
+    """The sensor inputs: images, depth units, camera and hand-eye transform."""
+    p.add_argument("--rgb", required=True, help="RGB image (PNG or JPEG)")
+    p.add_argument(
+        "--depth",
+        required=True,
+        help="depth image: float32 metres (TIFF, .npy) or 16-bit units (PNG, TIFF, .npy; "
+        "millimetres unless --depth-scale says otherwise); 0 and NaN = no reading",
+    )
+    p.add_argument(
+        "--depth-scale",
+        type=float,
+        help="metres per stored depth unit (default: 0.001 for integer images, 1 for float)",
+    )
+    p.add_argument(
+        "--camera",
+        help="preset (sim, realsense), a ROS camera_info YAML/JSON, or an ecnn camera JSON; "
+        "with it the grasps are also given as gripper poses",
+    )
+    p.add_argument(
+        "--extrinsics",
+        help="4x4 camera-to-base transform (YAML, JSON or .npy): poses in the robot's base frame",
+    )
+
+
+def text_line(g: dict[str, Any]) -> str:
+    """One grasp of the ``predict`` document as a line of text."""
+    line = (
+        f"q {g['quality']:.3f} at ({g['u']:.1f}, {g['v']:.1f}) px, angle {g['angle']:.2f} rad, "
+        f"width {g['width']:.1f} px"
+    )
+    if "robot" in g:
+        r = g["robot"]
+        line += (
+            f" -> ({', '.join(f'{x:.3f}' for x in r['position'])}) m, quaternion "
+            f"({', '.join(f'{x:.3f}' for x in r['quaternion'])}), opening "
+            f"{1000 * r['width']:.1f} mm"
+        )
+    return line
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``predict`` command."""
     p = add_command(sub, "predict", _predict, "the best grasps on one RGB-D image")
-    p.add_argument("--rgb", required=True, help="RGB image (PNG)")
-    p.add_argument("--depth", required=True, help="float32 depth TIFF in metres")
-    p.add_argument(
-        "--camera",
-        help="preset (sim, realsense) or a camera JSON file; with it the "
-        "grasps are also given in metres",
-    )
+    add_sensor_arguments(p)
     p.add_argument(
         "--ensemble",
         help="ensemble file (.safetensors with its .json; default: the "

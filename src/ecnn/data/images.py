@@ -1,6 +1,9 @@
-"""Reading and writing the image files of grasp datasets (RGB PNG, float32 depth TIFF, masks).
+"""Reading and writing the image files of grasp datasets and depth sensors.
 
 Reads go through Pillow, which decodes the LZW-compressed TIFFs of Jacquard without extra codecs.
+Depth comes as float32 metres (TIFF or ``.npy``) or as 16-bit integer units (PNG, TIFF or
+``.npy``, millimetres by default, as RealSense tools and ROS drivers record it); 0 and NaN are
+"no reading". Every reader takes a path or the file's bytes (an upload) with the name to report.
 Writes are deterministic (no timestamps or software tags: same array, same bytes) and atomic.
 """
 
@@ -14,28 +17,41 @@ import numpy as np
 import tifffile
 from PIL import Image, UnidentifiedImageError
 
-from ecnn.errors import ImageError
+from ecnn.errors import ConfigError, ImageError
 from ecnn.fileio import write_bytes
 
-MAX_DEPTH_M = 100.0
-"""Depth above this many metres is taken for millimetres or garbage and refused."""
+DEPTH_RANGE_M = (0.1, 10.0)
+"""The median valid depth must lie in this range (metres, after scaling): units check."""
+INTEGER_DEPTH_SCALE = 0.001
+"""Metres per unit of integer depth when no scale is given (millimetres)."""
+NPY_MAGIC = b"\x93NUMPY"
+
+Source = str | Path | bytes
+"""A file path, or the bytes of a file (then ``name`` says what to call it in errors)."""
 
 
-def _open(path: Path) -> Image.Image:
-    if not path.is_file():
-        raise ImageError("file not found", path)
+def _where(source: Source, name: str | Path | None) -> Path:
+    if name is not None:
+        return Path(name)
+    return Path("<upload>") if isinstance(source, bytes) else Path(source)
+
+
+def _open(source: Source, name: str | Path | None = None) -> Image.Image:
+    where = _where(source, name)
+    if not isinstance(source, bytes) and not Path(source).is_file():
+        raise ImageError("file not found", where)
     try:
-        image = Image.open(path)
+        image = Image.open(io.BytesIO(source) if isinstance(source, bytes) else source)
         image.load()
-    except (OSError, UnidentifiedImageError, ValueError) as e:
-        raise ImageError(f"cannot read image: {e}", path) from e
+    except (OSError, UnidentifiedImageError, ValueError, SyntaxError) as e:
+        raise ImageError(f"cannot read image: {e}", where) from e
     return image
 
 
-def read_rgb(path: str | Path) -> np.ndarray:
-    """An 8-bit RGB image as ``(H, W, 3)`` uint8; any other channel count raises ImageError."""
-    p = Path(path)
-    image = _open(p)
+def read_rgb(source: Source, name: str | Path | None = None) -> np.ndarray:
+    """An 8-bit RGB image (PNG, JPEG, ...) as ``(H, W, 3)`` uint8; other modes raise ImageError."""
+    p = _where(source, name)
+    image = _open(source, name)
     if image.mode != "RGB":
         raise ImageError(
             f"expected an 8-bit RGB image (3 channels), got mode {image.mode!r} "
@@ -54,20 +70,58 @@ def read_mask(path: str | Path) -> np.ndarray:
     return np.asarray(image) > 0
 
 
-def read_depth(path: str | Path) -> np.ndarray:
-    """A one-channel floating-point depth TIFF in metres as ``(H, W)`` float32.
-
-    Values are returned as stored (holes included); callers check or fill them.
-    """
-    p = Path(path)
-    image = _open(p)
-    if not image.mode.startswith("F"):
-        raise ImageError(f"depth must be a 1-channel float32 image, got mode {image.mode!r}", p)
-    depth = np.asarray(image, dtype=np.float32).copy()
-    finite = depth[np.isfinite(depth)]
-    if finite.size and finite.max() > MAX_DEPTH_M:
+def _depth_array(source: Source, where: Path) -> np.ndarray:
+    """The stored depth values (any numeric dtype) of an image or ``.npy`` file."""
+    data = source if isinstance(source, bytes) else None
+    if data is None and Path(source).is_file() and Path(source).suffix.lower() == ".npy":
+        data = Path(source).read_bytes()
+    if data is not None and data.startswith(NPY_MAGIC):
+        try:
+            return np.load(io.BytesIO(data), allow_pickle=False)
+        except (ValueError, OSError, EOFError) as e:
+            raise ImageError(f"cannot read .npy depth: {e}", where) from e
+    image = _open(source, where)
+    if image.mode not in ("F", "I", "I;16", "I;16B", "I;16L"):
         raise ImageError(
-            f"depth reaches {finite.max():.1f}, more than {MAX_DEPTH_M:.0f} m: not metres?", p
+            f"depth must be one channel of float32 metres or 16-bit units, got mode "
+            f"{image.mode!r} with {len(image.getbands())} channel(s)",
+            where,
+        )
+    return np.asarray(image)
+
+
+def read_depth(
+    source: Source, scale: float | None = None, name: str | Path | None = None
+) -> np.ndarray:
+    """A one-channel depth image in metres as ``(H, W)`` float32.
+
+    Float images (TIFF, ``.npy``) are metres; integer images (16-bit PNG/TIFF, ``.npy``) are
+    units of :data:`INTEGER_DEPTH_SCALE` m (millimetres). A given ``scale`` (metres per stored
+    unit) replaces either rule. 0 and NaN stay as they are ("no reading"). A median valid depth
+    outside :data:`DEPTH_RANGE_M` raises ImageError naming the file and suggesting a scale.
+    """
+    where = _where(source, name)
+    if scale is not None and not (np.isfinite(scale) and scale > 0):
+        raise ConfigError(
+            f"--depth-scale must be a positive number of metres per unit, got {scale}"
+        )
+    raw = _depth_array(source, where)
+    if raw.ndim != 2:
+        raise ImageError(f"depth must be one channel (H x W), got shape {raw.shape}", where)
+    if raw.dtype.kind not in "fiu" or raw.dtype.itemsize > 8:
+        raise ImageError(f"depth must be float or integer, got dtype {raw.dtype}", where)
+    default = 1.0 if raw.dtype.kind == "f" else INTEGER_DEPTH_SCALE
+    depth = (raw.astype(np.float64) * (default if scale is None else scale)).astype(np.float32)
+    valid = depth[np.isfinite(depth) & (depth > 0)]
+    lo, hi = DEPTH_RANGE_M
+    if valid.size and not lo <= float(np.median(valid)) <= hi:
+        stored = "float" if raw.dtype.kind == "f" else f"{raw.dtype} integer"
+        rule = f"--depth-scale {scale:g}" if scale is not None else f"the {stored} default"
+        raise ImageError(
+            f"median depth is {np.median(valid):.4g} m with {rule}, outside {lo:g}-{hi:g} m: "
+            "not metres? Pass --depth-scale METRES_PER_UNIT (0.001 for millimetres, "
+            "1 for metres)",
+            where,
         )
     return depth
 
