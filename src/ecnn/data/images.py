@@ -160,6 +160,26 @@ def tiff_bytes(depth: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
+def depth_png_bytes(depth: np.ndarray, scale: float = INTEGER_DEPTH_SCALE) -> bytes:
+    """16-bit PNG encoding of a depth map in metres as units of ``scale`` m (0 = no reading),
+    the format of RealSense tools and ROS drivers; depth beyond 65535 units is refused."""
+    d = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+    units = np.round(np.where(d > 0, d, 0.0) / scale)
+    if units.max(initial=0) > np.iinfo(np.uint16).max:
+        raise ImageError(f"depth {d.max():.3f} m does not fit 16 bits at {scale} m per unit")
+    ok, buf = cv2.imencode(".png", units.astype(np.uint16))
+    if not ok:
+        raise ImageError(f"cannot encode a depth map of shape {d.shape} as PNG")
+    return buf.tobytes()
+
+
+def write_depth_png(
+    path: str | Path, depth: np.ndarray, scale: float = INTEGER_DEPTH_SCALE
+) -> None:
+    """Write a depth map as a 16-bit PNG (units of ``scale`` m) atomically."""
+    write_bytes(path, depth_png_bytes(depth, scale))
+
+
 def write_png(path: str | Path, rgb: np.ndarray) -> None:
     """Write an RGB PNG atomically and deterministically."""
     write_bytes(path, png_bytes(rgb))
