@@ -41,6 +41,8 @@ class Prediction:
 
     def to_dict(self, top: int) -> dict[str, Any]:
         """The ``predict --json`` document of the ``top`` best grasps."""
+        if top < 1:
+            raise ConfigError(f"--top must be at least 1, got {top}")
         best = self.grasps[:top]
         poses = robot_grasps(self.camera, best) if self.camera is not None else None
         rows = []

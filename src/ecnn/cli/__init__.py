@@ -19,6 +19,7 @@ from ecnn.cli import (
     evaluate,
     experts,
     predict,
+    serve,
     sim,
     train,
     trial,
@@ -27,7 +28,20 @@ from ecnn.cli import (
 from ecnn.cli.common import run_command
 from ecnn.errors import EcnnError
 
-GROUPS = (demo, dataset, sim, experts, weights, train, cache, evaluate, trial, predict, bench)
+GROUPS = (
+    demo,
+    dataset,
+    sim,
+    experts,
+    weights,
+    train,
+    cache,
+    evaluate,
+    trial,
+    predict,
+    serve,
+    bench,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

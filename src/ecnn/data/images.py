@@ -43,7 +43,9 @@ def _open(source: Source, name: str | Path | None = None) -> Image.Image:
     try:
         image = Image.open(io.BytesIO(source) if isinstance(source, bytes) else source)
         image.load()
-    except (OSError, UnidentifiedImageError, ValueError, SyntaxError) as e:
+    except UnidentifiedImageError as e:
+        raise ImageError("cannot read image: unknown or corrupt image format", where) from e
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as e:
         raise ImageError(f"cannot read image: {e}", where) from e
     return image
 

@@ -1,0 +1,174 @@
+"""The grasp service over real HTTP: a uvicorn server on a loopback port, concurrent clients,
+malformed uploads answered 4xx with the command line's message, and the server keeps serving."""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+import uvicorn
+
+from ecnn.camera import Camera
+from ecnn.cli import main
+from ecnn.client import GraspClient, ServiceError, multipart
+from ecnn.data.images import write_depth_png, write_png
+from ecnn.ensemble import Ensemble
+from ecnn.experts import create
+from ecnn.gating import create as create_gate
+from ecnn.predict import load_observation, predict
+from ecnn.sensors import camera_info_dict, read_camera, write_yaml
+from ecnn.serve import ServeSettings, create_app
+
+from conftest import make_scene
+
+SETTINGS = ServeSettings(candidates=30, proposals=2, seed=3, top=4, max_request_bytes=2**20)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def scorer():
+    ens = Ensemble([create("ggcnn"), create("gqcnn")], create_gate("average", 2))
+    yield ens
+    ens.close()
+
+
+@pytest.fixture(scope="module")
+def service(scorer):
+    """The app served by uvicorn in a thread; yields its client."""
+    port = _free_port()
+    config = uvicorn.Config(create_app(scorer, SETTINGS), "127.0.0.1", port, log_level="warning")
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not server.started and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert server.started
+    yield GraspClient(f"http://127.0.0.1:{port}", timeout_s=120)
+    server.should_exit = True
+    thread.join(10)
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """A 300x300 scene as a 16-bit millimetre PNG pair with its camera_info."""
+    folder = tmp_path_factory.mktemp("robot")
+    scene = make_scene(size=300)
+    write_png(folder / "rgb.png", scene.rgb)
+    write_depth_png(folder / "depth.png", scene.depth)
+    write_yaml(folder / "camera_info.yaml", camera_info_dict(Camera.overhead()))
+    write_yaml(folder / "handeye.yaml", {"matrix": Camera.overhead().extrinsics.tolist()})
+    return folder
+
+
+def test_health_experts_and_openapi(service):
+    assert service.health()["status"] == "ok"
+    experts = service.experts()
+    assert experts["combiner"] == "average"
+    assert [e["name"] for e in experts["experts"]] == ["ggcnn", "gqcnn"]
+    openapi = service._call("/openapi.json")
+    form = json.dumps(openapi["components"]["schemas"])
+    for field in ("rgb", "depth", "camera", "extrinsics", "depth_scale", "top"):
+        assert f'"{field}"' in form
+    assert "/grasps" in openapi["paths"]
+
+
+def test_grasps_equal_in_process_predict(service, scorer, files):
+    doc = service.grasps(
+        files / "rgb.png", files / "depth.png", files / "camera_info.yaml", files / "handeye.yaml"
+    )
+    obs = load_observation(
+        files / "rgb.png",
+        files / "depth.png",
+        read_camera(files / "camera_info.yaml"),
+        Camera.overhead().extrinsics,
+    )
+    want = predict(obs, scorer, SETTINGS.candidates, SETTINGS.proposals, SETTINGS.seed)
+    assert doc == json.loads(
+        json.dumps({"rgb": "rgb.png", "depth": "depth.png", **want.to_dict(4)})
+    )
+    assert doc["frame"] == "base" and len(doc["grasps"]) == 4
+    g = doc["grasps"][0]
+    assert {"u", "v", "angle", "width", "quality", "depth", "robot"} <= set(g)
+    assert len(service.grasps(files / "rgb.png", files / "depth.png", top=2)["grasps"]) == 2
+
+
+def test_ten_concurrent_clients_get_the_same_answer(service, files):
+    def ask(_: int) -> dict:
+        return service.grasps(files / "rgb.png", files / "depth.png", files / "camera_info.yaml")
+
+    with ThreadPoolExecutor(10) as pool:
+        docs = list(pool.map(ask, range(10)))
+    assert all(d == docs[0] for d in docs) and len(docs[0]["grasps"]) == 4
+
+
+def _cli_error(capsys, args: list[str]) -> str:
+    assert main(["predict", "--expert", "gqcnn", *args]) == 2
+    return capsys.readouterr().err.removeprefix("ecnn: error: ").strip()
+
+
+def test_malformed_uploads_get_4xx_with_the_command_line_message(
+    service, files, monkeypatch, capsys
+):
+    monkeypatch.chdir(files)  # the CLI names files as given: relative, like the upload names
+    (files / "junk.png").write_bytes(b"\x89PNG\r\n\x1a\n not really")
+    (files / "bad.yaml").write_text("camera_matrix: [1, 2\n")
+    np.save(files / "skew.npy", np.diag([1.0, 2.0, 1.0, 1.0]))
+    cases = [
+        ({"depth": "junk.png"}, ["--depth", "junk.png"]),
+        ({"depth_scale": 1.0}, ["--depth-scale", "1"]),
+        ({"camera": "bad.yaml"}, ["--camera", "bad.yaml"]),
+        (
+            {"camera": "camera_info.yaml", "extrinsics": "skew.npy"},
+            ["--camera", "camera_info.yaml", "--extrinsics", "skew.npy"],
+        ),
+        ({"extrinsics": "skew.npy"}, ["--extrinsics", "skew.npy"]),
+        ({"rgb": "depth.png"}, ["--rgb", "depth.png"]),
+        ({"top": 0}, ["--top", "0"]),
+    ]
+    before = service.health()["errors"]
+    for form, flags in cases:
+        args = {"rgb": "rgb.png", "depth": "depth.png"} | form
+        flag_args = ["--rgb", "rgb.png", "--depth", "depth.png", *flags]
+        with pytest.raises(ServiceError) as e:
+            service.grasps(**args)
+        assert e.value.status == 400, form
+        assert str(e.value) == f"HTTP 400: {_cli_error(capsys, flag_args)}", form
+    assert service.health()["errors"] == before + len(cases)
+    assert service.grasps("rgb.png", "depth.png")["grasps"]  # still serving
+
+
+def _post(service: GraspClient, parts: dict) -> ServiceError:
+    body, content_type = multipart(parts)
+    with pytest.raises(ServiceError) as e:
+        service._call("/grasps", body, {"Content-Type": content_type})
+    return e.value
+
+
+def test_missing_fields_bad_numbers_and_oversize(service, files):
+    rgb = ("rgb.png", (files / "rgb.png").read_bytes())
+    depth = ("depth.png", (files / "depth.png").read_bytes())
+    e = _post(service, {"rgb": rgb})
+    assert e.status == 422 and "'depth'" in str(e)
+    e = _post(service, {"rgb": rgb, "depth": depth, "top": (None, b"many")})
+    assert e.status == 422 and "'top'" in str(e)
+    e = _post(service, {"rgb": rgb, "depth": (None, b"not a file")})
+    assert e.status == 422 and "'depth'" in str(e)
+    e = _post(service, {"rgb": rgb, "depth": ("big.npy", bytes(2**20 + 10))})
+    assert e.status == 413 and "limit" in str(e)
+    with pytest.raises(ServiceError) as raw:
+        service._call(
+            "/grasps", b"\x00garbage", {"Content-Type": "multipart/form-data; boundary=x"}
+        )
+    assert 400 <= raw.value.status < 500
+    assert service.health()["status"] == "ok"
