@@ -1,0 +1,121 @@
+"""The grasp service against in-process ``predict``: median time for one image, and requests/s
+with 1, 2 and 4 concurrent clients. Prints one JSON document.
+
+The service runs as a real ``ecnn serve`` process on a loopback port with the same scorer and
+settings; in-process predict is timed in this process while the service idles (same image, same
+cores). Target: median request time <= 1.15x the in-process time.
+Run: ``.venv/bin/python benchmarks/serve.py [--example examples/robot] [--repeats 15]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from ecnn.client import GraspClient, ServiceError
+from ecnn.predict import load_observation, load_scorer, predict
+from ecnn.sensors import read_camera, read_extrinsics
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _start(args: argparse.Namespace, port: int) -> subprocess.Popen:
+    cmd = [sys.executable, "-c", "from ecnn.cli import main; raise SystemExit(main())", "serve"]
+    cmd += ["--port", str(port), "--candidates", str(args.candidates), "--seed", "0"]
+    cmd += ["--expert", args.expert] if args.expert else []
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    return subprocess.Popen(cmd, env=env)
+
+
+def _wait(client: GraspClient, proc: subprocess.Popen) -> None:
+    deadline = time.monotonic() + 120
+    while True:
+        try:
+            client.health()
+            return
+        except ServiceError:
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise
+            time.sleep(0.3)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--example", default=str(ROOT / "examples/robot"))
+    parser.add_argument("--expert", help="one expert instead of the bundled ensemble")
+    parser.add_argument("--candidates", type=int, default=200)
+    parser.add_argument("--repeats", type=int, default=15)
+    args = parser.parse_args()
+    ex = Path(args.example)
+    files = [ex / "rgb.png", ex / "depth.png", ex / "camera_info.yaml", ex / "handeye.yaml"]
+
+    scorer = load_scorer(expert=args.expert)
+
+    def in_process() -> dict:
+        camera, extrinsics = read_camera(files[2]), read_extrinsics(files[3])
+        obs = load_observation(files[0], files[1], camera, extrinsics)
+        return predict(obs, scorer, args.candidates, 5, 0).to_dict(5)
+
+    port = _free_port()
+    proc = _start(args, port)
+    client = GraspClient(f"http://127.0.0.1:{port}", timeout_s=300)
+    try:
+        _wait(client, proc)
+        in_process(), client.grasps(*files)  # warm-up: first calls build pools and caches
+        local, remote = [], []
+        for _ in range(args.repeats):  # interleaved, so load changes hit both alike
+            t = time.perf_counter()
+            in_process()
+            local.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            client.grasps(*files)
+            remote.append(time.perf_counter() - t)
+        throughput = {}
+        for clients in (1, 2, 4):
+            n = max(args.repeats, 2 * clients)
+            t = time.perf_counter()
+            with ThreadPoolExecutor(clients) as pool:
+                list(pool.map(lambda _: client.grasps(*files), range(n)))
+            throughput[str(clients)] = round(n / (time.perf_counter() - t), 3)
+    finally:
+        proc.terminate()
+        proc.wait(30)
+    ratio = statistics.median(remote) / statistics.median(local)
+    print(
+        json.dumps(
+            {
+                "image": str(files[0]),
+                "scorer": args.expert or "bundled grasp-image ensemble",
+                "candidates": args.candidates,
+                "repeats": args.repeats,
+                "cores": len(os.sched_getaffinity(0)),
+                "in_process_median_s": round(statistics.median(local), 4),
+                "request_median_s": round(statistics.median(remote), 4),
+                "in_process_range_s": [round(min(local), 4), round(max(local), 4)],
+                "request_range_s": [round(min(remote), 4), round(max(remote), 4)],
+                "ratio": round(ratio, 3),
+                "target_ratio": 1.15,
+                "met": ratio <= 1.15,
+                "requests_per_s": throughput,
+            },
+            indent=1,
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
