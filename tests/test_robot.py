@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pybullet as p
 import pytest
@@ -90,3 +92,23 @@ def test_frame_axes_follow_the_camera():
         assert in_camera[2] == pytest.approx(0.0, abs=1e-12)
         assert -np.arctan2(in_camera[1], in_camera[0]) == pytest.approx(angle)
     assert robot_grasps(cam, g)[0].width == pytest.approx(60 * 0.5 / 615.0)
+
+
+def test_the_readme_example_grasps_the_object_in_the_base_frame(capsys):
+    """``examples/robot`` through ``ecnn predict`` as the README runs it: the best grasp lies on
+    the object, whose base-frame position the generating script recorded."""
+    from ecnn.cli import main
+    from ecnn.fileio import read_json
+
+    from conftest import ROOT
+
+    ex = ROOT / "examples" / "robot"
+    args = ["--rgb", ex / "rgb.png", "--depth", ex / "depth.png"]
+    args += ["--camera", ex / "camera_info.yaml", "--extrinsics", ex / "handeye.yaml"]
+    assert main(["predict", *map(str, args), "--top", "3", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    obj = np.asarray(read_json(ex / "scene.json")["object_position_base_m"])
+    best = doc["grasps"][0]["robot"]
+    assert doc["frame"] == "base"
+    assert np.linalg.norm(np.asarray(best["position"])[:2] - obj[:2]) < 0.03
+    assert 0 < best["position"][2] < 0.1 and 0.005 < best["width"] < 0.08
