@@ -69,6 +69,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``predict`` command."""
     p = add_command(sub, "predict", _predict, "the best grasps on one RGB-D image")
     add_sensor_arguments(p)
+    add_scorer_arguments(p)
+    p.add_argument("--overlay", help="write the image with the grasps drawn (PNG)")
+
+
+def add_scorer_arguments(p: argparse.ArgumentParser) -> None:
+    """What scores the grasps and how many are sampled and reported (``predict``, ``serve``)."""
     p.add_argument(
         "--ensemble",
         help="ensemble file (.safetensors with its .json; default: the "
@@ -76,7 +82,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--expert", help="a single expert by name instead of an ensemble")
     p.add_argument("--weights", help="weights tag or file for --expert")
-    p.add_argument("--overlay", help="write the image with the grasps drawn (PNG)")
     p.add_argument("--top", type=int, default=5, help="how many grasps to report (default 5)")
     p.add_argument("--candidates", type=int, default=200, help="sampled candidates (200)")
     p.add_argument("--proposals", type=int, default=5, help="proposals per generative expert")

@@ -7,6 +7,7 @@ import logging
 from typing import Any
 
 from ecnn.cli.common import add_command
+from ecnn.cli.predict import add_scorer_arguments
 
 log = logging.getLogger(__name__)
 
@@ -41,13 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = add_command(sub, "serve", _serve, "serve grasps over HTTP (POST /grasps, GET /health)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="port (8000)")
-    p.add_argument("--ensemble", help="ensemble file (default: the bundled grasp-image one)")
-    p.add_argument("--expert", help="a single expert by name instead of an ensemble")
-    p.add_argument("--weights", help="weights tag or file for --expert")
-    p.add_argument("--top", type=int, default=5, help="grasps per answer unless asked (5)")
-    p.add_argument("--candidates", type=int, default=200, help="sampled candidates (200)")
-    p.add_argument("--proposals", type=int, default=5, help="proposals per generative expert")
-    p.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
+    add_scorer_arguments(p)
     p.add_argument(
         "--max-request-mb", type=float, default=32.0, help="largest request body, MiB (32)"
     )
