@@ -164,8 +164,13 @@ def test_missing_fields_bad_numbers_and_oversize(service, files):
     assert e.status == 422 and "'top'" in str(e)
     e = _post(service, {"rgb": rgb, "depth": (None, b"not a file")})
     assert e.status == 422 and "'depth'" in str(e)
-    e = _post(service, {"rgb": rgb, "depth": ("big.npy", bytes(2**20 + 10))})
+    e = _post(service, {"rgb": rgb, "depth": ("big.npy", bytes(3 * 2**20))})
     assert e.status == 413 and "limit" in str(e)
+    body, content_type = multipart({"rgb": rgb, "depth": ("big.npy", bytes(3 * 2**20))})
+    chunks = (body[k : k + 65536] for k in range(0, len(body), 65536))  # chunked, no length
+    with pytest.raises(ServiceError) as streamed:
+        service._call("/grasps", chunks, {"Content-Type": content_type})
+    assert streamed.value.status == 413
     with pytest.raises(ServiceError) as raw:
         service._call(
             "/grasps", b"\x00garbage", {"Content-Type": "multipart/form-data; boundary=x"}

@@ -29,6 +29,8 @@ from ecnn.sensors import read_camera, read_extrinsics
 from ecnn.serve.schemas import Error, Experts, GraspsDocument, Health
 
 DEPTH_HELP = "depth: float32 metres (TIFF, .npy) or 16-bit units (PNG, TIFF, .npy), mm by default"
+DRAIN_FACTOR = 4
+"""An oversized body is read (and dropped) up to this many times the limit before the 413."""
 Upload = tuple[str, bytes]
 """A form file: the name to report in errors and its bytes."""
 
@@ -45,8 +47,11 @@ class ServeSettings:
 
 
 class BodyLimit:
-    """ASGI middleware: a request body over ``max_bytes`` is answered 413 (declared length
-    at once, a streamed body as soon as it passes the limit)."""
+    """ASGI middleware: a request body over ``max_bytes`` is answered 413.
+
+    The rest of the body is read and dropped first (up to :data:`DRAIN_FACTOR` times the limit),
+    so that a client still sending gets the answer instead of a broken connection.
+    """
 
     def __init__(self, app: Callable[..., Awaitable[None]], max_bytes: int):
         self.app, self.max_bytes = app, max_bytes
@@ -57,6 +62,7 @@ class BodyLimit:
             return
         declared = dict(scope["headers"]).get(b"content-length", b"0")
         if declared.isdigit() and int(declared) > self.max_bytes:
+            await self._drain(receive, 0)
             await JSONResponse({"error": self._message()}, 413)(scope, receive, send)
             return
         seen = 0
@@ -66,10 +72,19 @@ class BodyLimit:
             message = await receive()
             seen += len(message.get("body", b""))
             if seen > self.max_bytes:
+                if message.get("more_body", False):
+                    await self._drain(receive, seen)
                 raise HTTPException(413, self._message())
             return message
 
         await self.app(scope, limited, send)
+
+    async def _drain(self, receive: Callable, seen: int) -> None:
+        while seen <= DRAIN_FACTOR * self.max_bytes:
+            message = await receive()
+            seen += len(message.get("body", b""))
+            if message["type"] != "http.request" or not message.get("more_body", False):
+                return
 
     def _message(self) -> str:
         return f"request larger than the limit of {self.max_bytes} bytes (--max-request-mb)"
