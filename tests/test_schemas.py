@@ -32,7 +32,7 @@ def _leaf_commands(parser: argparse.ArgumentParser, prefix: str = "") -> list[st
 
 def test_one_schema_per_command_with_json():
     commands = _leaf_commands(build_parser())
-    assert len(commands) == 15 and "train-gate" in commands and "demo" in commands
+    assert len(commands) == 16 and "train-gate" in commands and "serve" in commands
     assert sorted(commands) == schemas.names()
     for name in schemas.names():
         s = schemas.load(name)
