@@ -387,6 +387,21 @@ class Trainer:
         return {"fitted": True, "kind": "platt", "a": platt.a, "b": platt.b,
                 "fitted_on": "physics labels of the validation scenes", **report}  # fmt: skip
 
+    def _source(self) -> dict[str, Any]:
+        """The source domain the weights learned from: what the dataset says it is."""
+        meta = getattr(self.dataset, "meta", None) or {}
+        keys = ("generator", "objects", "sensor", "appearance", "robot", "labels", "dense", "seed")
+        return {
+            "format": self.dataset.format,
+            "label": self.label,
+            **(
+                {"init": self.init.card.get("source", self.init.card.get("origin"))}
+                if self.init
+                else {}
+            ),
+            **{k: meta[k] for k in keys if k in meta},
+        }
+
     def _finish(self, state: dict[str, Any]) -> dict[str, Any]:
         c = self.config
         if self.best_state is not None:
@@ -407,6 +422,7 @@ class Trainer:
                 "objects": c.objects,
                 "max_scenes": c.max_scenes,
             },
+            "source": self._source(),
             "object_ids": object_ids,
             "provenance": provenance,
             "epochs": {"run": state["epoch"], "best": state["best_epoch"], "max": c.epochs},
