@@ -212,7 +212,8 @@ def test_grconvnet_starts_from_imported_weights(tmp_path, shared_data, capsys):
     assert options == {"channels": 16, "dropout": 0.1, "crop": 224, "roi": 0.4}
     assert card["calibration"]["fitted"] == ("calibration" in card["options"])
     assert card["init"]["sha256"] == sha256(imported)
-    assert not card["provenance"]["complete"]  # the imported card records no objects
+    # the imported card declares the published weights saw none of the simulator's objects
+    assert card["provenance"]["complete"] and card["source"]["init"].startswith("published")
     trained = create("grconvnet", weights=out).module.state_dict()
     start = create("grconvnet", weights=imported).module.state_dict()
     assert all(
