@@ -53,7 +53,7 @@ train() {  # train NAME ARGS...: resume when a checkpoint exists
 
 lane_depth() {
   train ggcnn --epochs 14 --patience 4
-  train gqcnn --epochs 8 --patience 3 --batch-size 64
+  train gqcnn --epochs 5 --patience 3 --batch-size 64
 }
 
 lane_rgb() {
