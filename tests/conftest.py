@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import hashlib
+import importlib.util
+import sys
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
@@ -19,6 +22,17 @@ SHARED_DATA = ROOT.parent / "shared" / "data"
 def sha256(path: Path) -> str:
     """Hex SHA-256 of a file."""
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def load_benchmark(name: str) -> ModuleType:
+    """The module ``benchmarks/<name>.py``, whose file writers and case runners tests share."""
+    qualname = f"benchmarks.{name}"
+    if qualname not in sys.modules:
+        spec = importlib.util.spec_from_file_location(qualname, ROOT / "benchmarks" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[qualname] = module
+        spec.loader.exec_module(module)
+    return sys.modules[qualname]
 
 
 @pytest.fixture

@@ -15,15 +15,11 @@ from PIL import Image
 from scipy import ndimage
 
 from ecnn.errors import UnsafePickleError, WeightsError
-from ecnn.experts.published import (
-    PickledModule,
-    load_grconvnet,
-    read_grconvnet,
-    read_torch_pickle,
-    state_dict,
-)
+from ecnn.experts.published import load_grconvnet, read_grconvnet
+from ecnn.experts.torchfile import read_torch_pickle
+from ecnn.experts.torchpickle import PickledModule, state_dict
 
-from conftest import sha256
+from conftest import load_benchmark, sha256
 
 WEIGHTS = "weights/grconvnet3-cornell-rgbd-ch16/epoch_20_iou_0.97"
 WEIGHTS_SHA256 = "7d7aec4e97dbcf566c096482ed0dce7856ab4a39b71b03cc75c8f13877339bf9"
@@ -207,3 +203,15 @@ def test_cli_import_writes_safetensors_and_card(weights: Path, tmp_path: Path, c
     published = read_grconvnet(weights).state_dict
     assert all(torch.equal(expert.module.state_dict()[k], v) for k, v in published.items())
     assert main(["weights", "import", "grconvnet", str(weights), "--out", str(tmp_path / "x")]) == 2
+
+
+@pytest.mark.parametrize("fmt", ["legacy", "zip"])
+def test_hostile_stride0_import_is_refused_within_memory_and_time(tmp_path: Path, fmt: str):
+    hostile = load_benchmark("hostile_import")
+    path = tmp_path / f"hostile.{fmt}"
+    hostile.write_hostile(path, 60000, fmt)  # 60000x60000 float32 would be 13.4 GiB
+    got = hostile.measure_import(path, tmp_path)
+    assert got["exit_code"] == 2 and "stride 0" in got["message"] and path.name in got["message"]
+    assert got["seconds"] < hostile.BOUND_SECONDS
+    assert got["peak_above_baseline_mb"] <= hostile.bound_mb(got["file_mb"])
+    assert not (tmp_path / "hostile.safetensors").exists()

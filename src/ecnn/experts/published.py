@@ -1,269 +1,31 @@
 """Safe import of published whole-model pickles (the GR-ConvNet v3 Cornell weights).
 
 The published file is ``torch.save(model)`` of ``inference.models.grconvnet3.GenerativeResnet``
-in torch's legacy (non-zip) format: five pickles in a row (magic number, protocol version,
-system info, the model, the storage keys) followed by the raw storages. A plain ``torch.load``
-would import the original package and run whatever the pickle asks for. Here a restricted
-unpickler resolves only an allow-list of names: tensor rebuild functions are our own, the
-model and layer classes become inert placeholders that only collect their pickled state, and
-every other name raises :class:`~ecnn.errors.UnsafePickleError` before anything is called.
-Storages are read from the file by this module, never by torch's loader. Both the legacy
-format and torch's zip format (``archive/data.pkl`` + ``archive/data/<key>``) are read.
+in torch's legacy (non-zip) format. A plain ``torch.load`` would import the original package
+and run whatever the pickle asks for; here it is read by :mod:`ecnn.experts.torchfile`,
+which runs no pickle code. Before any storage is read, the pickled model must have GR-ConvNet
+v3's layers with exactly our module's state-dict shapes, and its storages may hold at most the
+architecture's element count plus :data:`ELEMENT_MARGIN`; the sha256 is that of the bytes parsed.
 """
 
 from __future__ import annotations
 
-import collections
 import hashlib
-import io
-import os
-import pickle
-import struct
-import zipfile
+import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 import torch
 
-from ecnn.errors import UnsafePickleError, WeightsError
+from ecnn.errors import WeightsError
+from ecnn.experts.grconvnet import GRConvNet
+from ecnn.experts.registry import load_state
+from ecnn.experts.torchfile import Limit, parse_torch_pickle, read_bytes
+from ecnn.experts.torchpickle import PickledModule, state_dict
 
-MAGIC_NUMBER = 0x1950A86A20F9469CFC6C
-PROTOCOL_VERSION = 1001
-
-STORAGE_DTYPES = {
-    "FloatStorage": torch.float32,
-    "DoubleStorage": torch.float64,
-    "HalfStorage": torch.float16,
-    "LongStorage": torch.int64,
-    "IntStorage": torch.int32,
-    "ByteStorage": torch.uint8,
-    "BoolStorage": torch.bool,
-}
-"""The typed storages a weight file may hold, by their ``torch`` class name."""
-
-MODULE_CLASSES = frozenset(
-    {
-        "inference.models.grconvnet3.GenerativeResnet",
-        "inference.models.grconvnet3.ResidualBlock",
-        "torch.nn.modules.conv.Conv2d",
-        "torch.nn.modules.conv.ConvTranspose2d",
-        "torch.nn.modules.batchnorm.BatchNorm2d",
-        "torch.nn.modules.dropout.Dropout",
-    }
-)
-"""Module classes of the published GR-ConvNet v3 model; each becomes a :class:`PickledModule`."""
-
-
-class PickledModule:
-    """Inert stand-in for a pickled ``nn.Module``: it only keeps the state the pickle gives.
-
-    ``qualname`` is the original ``module.Class``; ``state`` the module's ``__dict__``
-    (``_parameters``, ``_buffers``, ``_modules`` and hyperparameters such as ``p``).
-    """
-
-    qualname = ""
-
-    def __init__(self) -> None:
-        self.state: dict[str, Any] = {}
-
-    def __setstate__(self, state: Any) -> None:
-        if not isinstance(state, dict):
-            raise UnsafePickleError(f"{self.qualname}: module state is {type(state).__name__}")
-        self.state = dict(state)
-
-    def children(self) -> dict[str, PickledModule]:
-        """Submodules by name."""
-        return dict(self.state.get("_modules") or {})
-
-    def tensors(self) -> dict[str, torch.Tensor]:
-        """This module's own parameters and buffers by name (``None`` entries left out)."""
-        own = {**(self.state.get("_parameters") or {}), **(self.state.get("_buffers") or {})}
-        return {k: v for k, v in own.items() if v is not None}
-
-
-@dataclass(frozen=True)
-class _StorageType:
-    dtype: torch.dtype
-
-
-def _rebuild_tensor(
-    storage: torch.Tensor,
-    offset: int,
-    size: tuple[int, ...],
-    stride: tuple[int, ...],
-    requires_grad: bool = False,
-    backward_hooks: Any = None,
-    metadata: Any = None,
-) -> torch.Tensor:
-    """A view on a storage (our stand-in for ``torch._utils._rebuild_tensor_v2``)."""
-    if not isinstance(storage, torch.Tensor) or backward_hooks:
-        raise UnsafePickleError("tensor rebuild with an unexpected storage or hooks")
-    return torch.as_strided(storage, tuple(size), tuple(stride), int(offset))
-
-
-def _rebuild_parameter(
-    data: torch.Tensor, requires_grad: bool = True, backward_hooks: Any = None
-) -> torch.Tensor:
-    """The parameter's tensor (our stand-in for ``torch._utils._rebuild_parameter``)."""
-    if not isinstance(data, torch.Tensor) or backward_hooks:
-        raise UnsafePickleError("parameter rebuild with an unexpected tensor or hooks")
-    return data
-
-
-_FUNCTIONS = {
-    "collections.OrderedDict": collections.OrderedDict,
-    "builtins.set": set,
-    "__builtin__.set": set,
-    "torch._utils._rebuild_tensor_v2": _rebuild_tensor,
-    "torch._utils._rebuild_parameter": _rebuild_parameter,
-}
-
-
-class RestrictedUnpickler(pickle.Unpickler):
-    """An unpickler that resolves only the allow-list above; anything else is refused.
-
-    Each instance makes its own placeholder classes, so a pickle cannot alter them for the next
-    one. ``storage`` maps a storage key and its dtype and size to a flat tensor; it is called for
-    each ``('storage', ...)`` persistent id.
-    """
-
-    def __init__(self, file: BinaryIO, storage: Any, source: Path):
-        super().__init__(file)
-        self._storage = storage
-        self._source = source
-        self._classes = {
-            name: type(name.rsplit(".", 1)[1], (PickledModule,), {"qualname": name})
-            for name in MODULE_CLASSES
-        }
-
-    def find_class(self, module: str, name: str) -> Any:
-        qualname = f"{module}.{name}"
-        if qualname in self._classes:
-            return self._classes[qualname]
-        if qualname in _FUNCTIONS:
-            return _FUNCTIONS[qualname]
-        if module == "torch" and name in STORAGE_DTYPES:
-            return _StorageType(STORAGE_DTYPES[name])
-        raise UnsafePickleError(
-            f"{self._source}: the pickle asks for {qualname}, which is not allowed; "
-            "nothing was executed"
-        )
-
-    def persistent_load(self, pid: Any) -> Any:
-        if not isinstance(pid, tuple) or not pid:
-            raise UnsafePickleError(f"{self._source}: malformed persistent id {pid!r}")
-        kind = pid[0].decode("ascii") if isinstance(pid[0], bytes) else pid[0]
-        if kind == "module" and len(pid) == 4 and isinstance(pid[1], type):
-            if not issubclass(pid[1], PickledModule):
-                raise UnsafePickleError(f"{self._source}: module id for {pid[1]!r}")
-            return pid[1]
-        if kind == "storage" and len(pid) in (5, 6) and isinstance(pid[1], _StorageType):
-            key, numel = str(pid[2]), int(pid[4])
-            base = self._storage(key, pid[1].dtype, numel)
-            view = pid[5] if len(pid) == 6 else None
-            if view is None:
-                return base
-            _, offset, size = view
-            return base[int(offset) : int(offset) + int(size)]
-        raise UnsafePickleError(f"{self._source}: persistent id {pid[:1]!r} is not allowed")
-
-
-def _load_one(file: BinaryIO, source: Path, storage: Any = None) -> Any:
-    def no_storage(*_: Any) -> None:
-        raise UnsafePickleError(f"{source}: a storage where none is expected")
-
-    return RestrictedUnpickler(file, storage or no_storage, source).load()
-
-
-def _read_legacy(f: BinaryIO, source: Path) -> Any:
-    if _load_one(f, source) != MAGIC_NUMBER:
-        raise WeightsError(f"{source}: not a torch weight file (no magic number)")
-    version = _load_one(f, source)
-    if version != PROTOCOL_VERSION:
-        raise WeightsError(f"{source}: torch legacy protocol {version!r}, expected 1001")
-    info = _load_one(f, source)
-    if not isinstance(info, dict) or not info.get("little_endian", False):
-        raise WeightsError(f"{source}: only little-endian weight files are supported")
-    storages: dict[str, torch.Tensor] = {}
-    file_size = os.fstat(f.fileno()).st_size
-
-    def storage(key: str, dtype: torch.dtype, numel: int) -> torch.Tensor:
-        if key not in storages:
-            if not 0 <= numel * torch.empty(0, dtype=dtype).element_size() <= file_size:
-                raise WeightsError(f"{source}: storage {key!r} is larger than the file")
-            storages[key] = torch.zeros(numel, dtype=dtype)
-        return storages[key]
-
-    result = _load_one(f, source, storage)
-    keys = _load_one(f, source)
-    for key in keys:
-        if key not in storages:
-            raise WeightsError(f"{source}: storage {key!r} is listed but never used")
-        base = storages[key]
-        (numel,) = struct.unpack("<q", f.read(8))
-        nbytes = numel * base.element_size()
-        data = f.read(nbytes)
-        if numel != base.numel() or len(data) != nbytes:
-            raise WeightsError(f"{source}: storage {key!r} is truncated or of the wrong size")
-        base.copy_(torch.frombuffer(bytearray(data), dtype=base.dtype))
-    return result
-
-
-def _read_zip(z: zipfile.ZipFile, source: Path) -> Any:
-    pkl = [n for n in z.namelist() if n.endswith("/data.pkl") or n == "data.pkl"]
-    if len(pkl) != 1:
-        raise WeightsError(f"{source}: a zip weight file needs exactly one data.pkl")
-    prefix = pkl[0][: -len("data.pkl")]
-    if f"{prefix}byteorder" in z.namelist() and z.read(f"{prefix}byteorder") != b"little":
-        raise WeightsError(f"{source}: only little-endian weight files are supported")
-
-    def storage(key: str, dtype: torch.dtype, numel: int) -> torch.Tensor:
-        try:
-            data = z.read(f"{prefix}data/{key}")
-        except KeyError as e:
-            raise WeightsError(f"{source}: storage {key!r} missing from the archive") from e
-        itemsize = torch.empty(0, dtype=dtype).element_size()
-        if len(data) != numel * itemsize:
-            raise WeightsError(f"{source}: storage {key!r} has the wrong size")
-        return (
-            torch.frombuffer(bytearray(data), dtype=dtype) if data else torch.zeros(0, dtype=dtype)
-        )
-
-    return _load_one(io.BytesIO(z.read(pkl[0])), source, storage)
-
-
-def read_torch_pickle(path: str | Path) -> Any:
-    """Read a ``torch.save`` file (legacy or zip) without running pickle code.
-
-    Modules come back as :class:`PickledModule`, tensors as CPU tensors. A name outside the
-    allow-list raises :class:`UnsafePickleError`; a malformed file :class:`WeightsError`.
-    """
-    source = Path(path)
-    try:
-        if zipfile.is_zipfile(source):
-            with zipfile.ZipFile(source) as z:
-                return _read_zip(z, source)
-        with source.open("rb") as f:
-            return _read_legacy(f, source)
-    except (UnsafePickleError, WeightsError):
-        raise
-    except OSError as e:
-        raise WeightsError(f"{source}: cannot read: {e.strerror or e}") from e
-    except (pickle.UnpicklingError, EOFError, struct.error, ValueError, TypeError) as e:
-        raise WeightsError(f"{source}: not a readable torch weight file: {e}") from e
-    except RuntimeError as e:
-        raise WeightsError(f"{source}: inconsistent tensor in the weight file: {e}") from e
-
-
-def state_dict(module: PickledModule, prefix: str = "") -> dict[str, torch.Tensor]:
-    """The ``nn.Module.state_dict()`` the pickled module would have (keys as torch names them)."""
-    out = {prefix + k: v.clone() for k, v in module.tensors().items()}
-    for name, child in module.children().items():
-        if not isinstance(child, PickledModule):
-            raise WeightsError(f"submodule {prefix + name!r} is {type(child).__name__}")
-        out.update(state_dict(child, f"{prefix}{name}."))
-    return out
+ELEMENT_MARGIN = 0.01
+"""Storages may hold this fraction more elements than the architecture's state dict."""
 
 
 @dataclass(frozen=True)
@@ -282,27 +44,50 @@ class PublishedGRConvNet:
         return {"in_channels": self.in_channels, "channels": self.channels, "dropout": self.dropout}
 
 
-def read_grconvnet(path: str | Path) -> PublishedGRConvNet:
-    """Read the published GR-ConvNet v3 pickle safely (see the module docstring)."""
-    source = Path(path)
-    model = read_torch_pickle(source)
+def _hyperparameters(model: Any, source: Path) -> dict[str, Any]:
+    """GRConvNet's keyword arguments for a pickled GenerativeResnet; anything else is refused."""
     if not isinstance(model, PickledModule) or not model.qualname.endswith("GenerativeResnet"):
         found = getattr(model, "qualname", type(model).__name__)
         raise WeightsError(f"{source}: holds {found}, not a GR-ConvNet GenerativeResnet")
     parts = model.children()
     try:
         conv1 = parts["conv1"].state
-        uses_dropout = bool(model.state.get("dropout", False))
-        p = float(parts["dropout_pos"].state["p"]) if uses_dropout else 0.0
-        in_channels, channels = int(conv1["in_channels"]), int(conv1["out_channels"])
-    except (KeyError, AttributeError, TypeError, ValueError) as e:
-        raise WeightsError(f"{source}: the model lacks GR-ConvNet v3's layers ({e})") from e
+        p = parts["dropout_pos"].state["p"] if model.state.get("dropout", False) else 0.0
+        in_channels, channels = conv1["in_channels"], conv1["out_channels"]
+    except (KeyError, AttributeError) as e:
+        raise WeightsError(f"{source}: the model lacks GR-ConvNet v3's layers ({e!r})") from e
+    if not all(type(c) is int and c > 0 for c in (in_channels, channels)):
+        raise WeightsError(f"{source}: conv1 has {in_channels!r} -> {channels!r} channels")
+    if type(p) not in (int, float) or not 0 <= p <= 1:
+        raise WeightsError(f"{source}: dropout probability {p!r} is not in [0, 1]")
+    return {"in_channels": in_channels, "channels": channels, "dropout": float(p)}
+
+
+def _architecture_limit(source: Path) -> Limit:
+    """The first-pass check: our GR-ConvNet's state-dict shapes, and its elements + margin."""
+
+    def limit(model: Any) -> int:
+        try:
+            with torch.device("meta"):
+                net = GRConvNet(**_hyperparameters(model, source))
+        except (RuntimeError, ValueError, OverflowError) as e:
+            raise WeightsError(f"{source}: no GR-ConvNet v3 of that size: {e}") from e
+        load_state(net, state_dict(model), str(source))
+        elements = sum(t.numel() for t in net.state_dict().values())
+        return math.floor(elements * (1 + ELEMENT_MARGIN))
+
+    return limit
+
+
+def read_grconvnet(path: str | Path) -> PublishedGRConvNet:
+    """Read the published GR-ConvNet v3 pickle safely (see the module docstring)."""
+    source = Path(path)
+    data = read_bytes(source)
+    model = parse_torch_pickle(data, source, _architecture_limit(source))
     return PublishedGRConvNet(
         state_dict=state_dict(model),
-        in_channels=in_channels,
-        channels=channels,
-        dropout=p,
-        sha256=hashlib.sha256(source.read_bytes()).hexdigest(),
+        **_hyperparameters(model, source),
+        sha256=hashlib.sha256(data).hexdigest(),
         source=source.name,
     )
 
@@ -312,9 +97,6 @@ def load_grconvnet(path: str | Path) -> torch.nn.Module:
 
     ``forward`` maps a ``(B, 4, 224, 224)`` tensor (depth, then RGB) to ``(pos, cos, sin, width)``.
     """
-    from ecnn.experts.grconvnet import GRConvNet
-    from ecnn.experts.registry import load_state
-
     published = read_grconvnet(path)
     net = GRConvNet(**published.hyperparameters())
     load_state(net, published.state_dict, str(path))
