@@ -70,5 +70,7 @@ def read_json(path: str | Path) -> Any:
         return json.loads(p.read_text())
     except OSError as e:
         raise DataError(f"cannot read: {e.strerror or e}", p) from e
+    except UnicodeDecodeError as e:
+        raise DataError(f"not UTF-8 text: {e.reason} at byte {e.start}", p) from e
     except json.JSONDecodeError as e:
         raise DataError(f"invalid JSON: {e.msg}", p, e.lineno) from e

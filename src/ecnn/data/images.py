@@ -19,6 +19,8 @@ from ecnn.fileio import write_bytes
 
 MAX_DEPTH_M = 100.0
 """Depth above this many metres is taken for millimetres or garbage and refused."""
+MAX_PIXELS = 2**26
+"""Images of more pixels (64 Mpx; Jacquard's are 1 Mpx) are refused before they are decoded."""
 
 
 def _open(path: Path) -> Image.Image:
@@ -26,8 +28,17 @@ def _open(path: Path) -> Image.Image:
         raise ImageError("file not found", path)
     try:
         image = Image.open(path)
+        if image.width * image.height > MAX_PIXELS:
+            raise ImageError(f"{image.width}x{image.height} pixels is more than {MAX_PIXELS}", path)
         image.load()
-    except (OSError, UnidentifiedImageError, ValueError) as e:
+    except (
+        OSError,
+        UnidentifiedImageError,
+        ValueError,
+        SyntaxError,
+        EOFError,
+        Image.DecompressionBombError,
+    ) as e:
         raise ImageError(f"cannot read image: {e}", path) from e
     return image
 

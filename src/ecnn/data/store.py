@@ -18,6 +18,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
+import zlib
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -74,12 +75,19 @@ def _entry(sample: Sample, file: str) -> dict[str, Any]:
     }
 
 
+_DAMAGED = (OSError, EOFError, KeyError, ValueError, TypeError, zipfile.BadZipFile, zlib.error)
+"""What reading a damaged scene file raises (zip, deflate, ``.npy`` header, JSON header)."""
+
+
 def _read_header(path: Path) -> dict[str, Any]:
     try:
         with np.load(path, allow_pickle=False) as z:
-            return json.loads(z["header"].tobytes())
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
+            header = json.loads(z["header"].tobytes())
+    except (*_DAMAGED, MemoryError) as e:
         raise DataError(f"not a readable scene file: {e}", path) from e
+    if not isinstance(header, dict):
+        raise DataError("not a readable scene file: its header is not a JSON object", path)
+    return header
 
 
 def _read_manifest(root: Path) -> dict[str, Any]:
@@ -93,6 +101,14 @@ def _read_manifest(root: Path) -> dict[str, Any]:
         )
     manifest.setdefault("scenes", {})
     manifest.setdefault("meta", {})
+    scenes = manifest["scenes"]
+    if not isinstance(scenes, dict) or not isinstance(manifest["meta"], dict):
+        raise FormatError("'scenes' and 'meta' must be JSON objects", root / MANIFEST)
+    for sid, entry in scenes.items():
+        if not isinstance(entry, dict) or entry.get("file") != f"{SCENES}/{sid}.npz":
+            raise FormatError(
+                f"scene {sid!r}: entry must name file {SCENES}/{sid}.npz", root / MANIFEST
+            )
     return manifest
 
 
@@ -107,13 +123,17 @@ def _reconcile(root: Path, index: dict[str, dict[str, Any]]) -> list[str]:
             continue
         try:
             header = _read_header(path)
+            with np.load(path, allow_pickle=False) as z:
+                counts = {
+                    k: len(z[k]) if k in z.files else 0
+                    for k in ("grasps", "positives", "negatives")
+                }
         except DataError as e:
             problems.append(str(e))
             continue
-        with np.load(path, allow_pickle=False) as z:
-            counts = {
-                k: len(z[k]) if k in z.files else 0 for k in ("grasps", "positives", "negatives")
-            }
+        except (*_DAMAGED, MemoryError) as e:
+            problems.append(str(DataError(f"not a readable scene file: {e}", path)))
+            continue
         index[sid] = {
             "file": f"{SCENES}/{path.name}",
             "object_id": header.get("object_id"),
@@ -224,23 +244,23 @@ class SceneStore(GraspDataset):
         path = self.root / self.entry(index)["file"]
         try:
             with np.load(path, allow_pickle=False) as z:
-                header = json.loads(z["header"].tobytes())
-                files = set(z.files)
-                get = {k: z[k] for k in files if k != "header"}
-        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
-            raise DataError(f"not a readable scene file: {e}", path) from e
-        camera = header.get("camera")
-        return Sample(
-            rgb=get["rgb"],
-            depth=get["depth"],
-            scene_id=header["scene_id"],
-            mask=get.get("mask"),
-            camera=None if camera is None else Camera.from_dict(camera, path),
-            grasps=GraspBatch(get["grasps"]) if "grasps" in get else None,
-            labels=get.get("labels"),
-            positives=get.get("positives"),
-            negatives=get.get("negatives"),
-            object_id=header.get("object_id"),
-            grasp_info={k[5:]: v for k, v in get.items() if k.startswith("info.")},
-            meta=header.get("meta", {}),
-        ).validate(path)
+                get = {k: z[k] for k in z.files}
+            header = json.loads(get.pop("header").tobytes())
+            camera = header.get("camera")
+            sample = Sample(
+                rgb=get["rgb"],
+                depth=get["depth"],
+                scene_id=header["scene_id"],
+                mask=get.get("mask"),
+                camera=None if camera is None else Camera.from_dict(camera, path),
+                grasps=GraspBatch(get["grasps"]) if "grasps" in get else None,
+                labels=get.get("labels"),
+                positives=get.get("positives"),
+                negatives=get.get("negatives"),
+                object_id=header.get("object_id"),
+                grasp_info={k[5:]: v for k, v in get.items() if k.startswith("info.")},
+                meta=header.get("meta", {}),
+            )
+        except (*_DAMAGED, AttributeError, MemoryError) as e:
+            raise DataError(f"not a readable scene file: {e!r}", path) from e
+        return sample.validate(path)

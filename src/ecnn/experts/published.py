@@ -5,7 +5,8 @@ in torch's legacy (non-zip) format. A plain ``torch.load`` would import the orig
 and run whatever the pickle asks for; here it is read by :mod:`ecnn.experts.torchfile`,
 which runs no pickle code. Before any storage is read, the pickled model must have GR-ConvNet
 v3's layers with exactly our module's state-dict shapes, and its storages may hold at most the
-architecture's element count plus :data:`ELEMENT_MARGIN`; the sha256 is that of the bytes parsed.
+architecture's element count plus :data:`ELEMENT_MARGIN`. NaN or infinite weights are refused;
+the sha256 is that of the bytes parsed.
 """
 
 from __future__ import annotations
@@ -84,8 +85,12 @@ def read_grconvnet(path: str | Path) -> PublishedGRConvNet:
     source = Path(path)
     data = read_bytes(source)
     model = parse_torch_pickle(data, source, _architecture_limit(source))
+    tensors = state_dict(model)
+    for key, t in tensors.items():
+        if t.is_floating_point() and not bool(t.isfinite().all()):
+            raise WeightsError(f"{source}: {key} holds NaN or infinite weights")
     return PublishedGRConvNet(
-        state_dict=state_dict(model),
+        state_dict=tensors,
         **_hyperparameters(model, source),
         sha256=hashlib.sha256(data).hexdigest(),
         source=source.name,

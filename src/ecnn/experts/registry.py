@@ -55,6 +55,10 @@ class Weights:
             raise WeightsError(f"{p}: no such weights file")
         card_path = p.with_suffix(".json")
         card = read_json(card_path) if card_path.is_file() else {}
+        if not isinstance(card, dict) or not isinstance(card.get("options", {}), dict):
+            raise WeightsError(f"{card_path}: a model card is a JSON object with dict 'options'")
+        if not isinstance(card.get("tag", ""), str):
+            raise WeightsError(f"{card_path}: the card's tag is not a string")
         digest = hashlib.sha256(p.read_bytes()).hexdigest()
         if card.get("sha256") not in (None, digest):
             raise WeightsError(f"{p}: sha256 {digest} differs from its model card's")
