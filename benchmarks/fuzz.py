@@ -26,8 +26,10 @@ import contextlib
 import hashlib
 import json
 import os
+import select
 import selectors
 import shutil
+import signal
 import struct
 import subprocess
 import sys
@@ -241,6 +243,20 @@ FORMATS = (
 BY_NAME = {f.name: f for f in FORMATS}
 
 
+def _segfault(folder: Path, target: str) -> None:
+    os.kill(os.getpid(), signal.SIGSEGV)
+
+
+def _sleep(folder: Path, target: str) -> None:
+    time.sleep(3600)
+
+
+SELF_TEST = {  # readers that crash or hang, to check that the driver counts both and goes on
+    "self-test-crash": Format("self-test-crash", "cornell", ("pcd0100cneg.txt",), (), _segfault),
+    "self-test-hang": Format("self-test-hang", "cornell", ("pcd0100cneg.txt",), (), _sleep),
+}
+
+
 def build_fixtures(work: Path) -> None:
     """The genuine files of every format under ``work``, and the donors under ``work/donors``."""
     from ecnn.data.store import SceneWriter
@@ -271,7 +287,7 @@ def run_case(work: Path, fmt: Format, seed: int, case: int) -> dict[str, Any]:
     """Mutate one file of ``fmt`` (restored afterwards), read it; the outcome as a dict."""
     from ecnn.errors import EcnnError
 
-    index = FORMATS.index(fmt)
+    index = list({**BY_NAME, **SELF_TEST}).index(fmt.name)
     rng = np.random.default_rng([seed, index, case])
     k = case % len(fmt.targets)
     folder, target = work / fmt.folder, fmt.targets[k]
@@ -318,7 +334,9 @@ def worker(work: Path, seed: int) -> None:
     out.write(json.dumps({"ready": True}) + "\n")
     for line in sys.stdin:
         name, case = line.split()
-        out.write(json.dumps(run_case(work, BY_NAME[name], seed, int(case))) + "\n")
+        out.write(
+            json.dumps(run_case(work, {**BY_NAME, **SELF_TEST}[name], seed, int(case))) + "\n"
+        )
 
 
 class _Worker:
@@ -406,7 +424,8 @@ def run(
                 selector.unregister(w.proc.stdout)
                 busy.pop(id(w))
             for w in [w for w in busy.values() if time.monotonic() > w.deadline]:
-                replace(w, "hang", w.kill())
+                if not select.select([w.proc.stdout], [], [], 0)[0]:  # answered: read it next
+                    replace(w, "hang", w.kill())
     return {
         "mutations_per_format": mutations,
         "seed": seed,

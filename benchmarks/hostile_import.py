@@ -9,7 +9,9 @@ memory just before the import (``VmRSS``, the interpreter with torch and ecnn lo
 genuine published file is imported the same way as the baseline. The bound is issue 11's:
 peak above that baseline <= 2 x file size + model size + 300 MB, in under 5 s.
 
-Run: ``python benchmarks/hostile_import.py [--rows 60000] [--format legacy|zip]`` (prints JSON).
+Run: ``python benchmarks/hostile_import.py [--rows 60000] [--format legacy|zip] [--src DIR]``
+(prints JSON; ``--src`` runs the import with another checkout's ``src``, e.g. the old importer --
+mind that it then really allocates ``rows`` x ``rows`` floats).
 """
 
 from __future__ import annotations
@@ -193,9 +195,9 @@ def write_hostile(path: Path, rows: int = 60000, fmt: str = "legacy") -> None:
     root, storages = grconvnet_pickle()
     params, name = tensor_at(root, "conv6.weight")
     one = Storage("bomb", "FloatStorage", 1, struct.pack("<f", 0.5))
-    storages.append(one)
+    kept = [s for s in storages if s is not params[name].storage]
     params[name] = Tensor(one, 0, (rows, rows), (0, 0))
-    write_torch_file(path, root, storages, fmt)
+    write_torch_file(path, root, [*kept, one], fmt)
 
 
 _CHILD = """
@@ -217,10 +219,13 @@ open(sys.argv[3], "w").write(json.dumps(doc))
 """
 
 
-def measure_import(path: Path, workdir: Path) -> dict[str, Any]:
-    """Run ``ecnn weights import grconvnet PATH`` in a fresh subprocess; its figures in MB/s."""
+def measure_import(path: Path, workdir: Path, src: Path | None = None) -> dict[str, Any]:
+    """Run ``ecnn weights import grconvnet PATH`` in a fresh subprocess (ecnn from ``src``, else
+    the one this process imports); its figures in MB and seconds."""
     out, report = workdir / f"{path.stem}.safetensors", workdir / f"{path.stem}.json"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    if src is not None:
+        env["PYTHONPATH"] = str(src)
     proc = subprocess.run(
         [sys.executable, "-c", _CHILD, str(path), str(out), str(report)],
         capture_output=True,
@@ -250,13 +255,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rows", type=int, default=60000)
     parser.add_argument("--format", choices=["legacy", "zip"], default="legacy")
+    parser.add_argument(
+        "--src", type=Path, help="the ecnn source tree to import with (another checkout's src)"
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         hostile = Path(tmp) / f"hostile-{args.rows}.pt"
         write_hostile(hostile, args.rows, args.format)
-        result = {"hostile": measure_import(hostile, Path(tmp))}
+        result = {"hostile": measure_import(hostile, Path(tmp), args.src)}
         if PUBLISHED.is_file():
-            result["published"] = measure_import(PUBLISHED, Path(tmp))
+            result["published"] = measure_import(PUBLISHED, Path(tmp), args.src)
     h = result["hostile"]
     bound = bound_mb(h["file_mb"])
     result.update(

@@ -35,3 +35,11 @@ def test_written_files_get_umask_permissions(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert target.stat().st_mode & 0o777 == 0o666 & ~mask
+
+
+def test_read_json_of_bytes_that_are_not_utf8_names_the_file(tmp_path):
+    path = tmp_path / "card.json"
+    path.write_bytes(b'{"tag": "\xff\xfe"}')
+    with pytest.raises(DataError, match="not UTF-8 text") as e:
+        read_json(path)
+    assert e.value.path == path

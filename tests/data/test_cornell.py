@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import logging
+import struct
+import zlib
 
 import numpy as np
 import pytest
@@ -17,7 +19,7 @@ from ecnn.data.cornell import (
     write_missing_depth,
 )
 from ecnn.data.export import rectangles_text
-from ecnn.data.images import read_depth, write_depth_tiff, write_png
+from ecnn.data.images import read_depth, read_rgb, write_depth_tiff, write_png
 from ecnn.errors import DataError, FormatError, ImageError, LabelError
 from ecnn.grasp import GraspBatch
 
@@ -262,3 +264,20 @@ def test_real_rgb_without_depth_is_refused(shared_data, tmp_path):
     (tmp_path / "pcd0100r.png").symlink_to(shared_data / "cornell" / "pcd0100r.png")
     with pytest.raises(ImageError, match="neither pcd0100d.tiff nor pcd0100.txt"):
         CornellDataset(tmp_path)[0]
+
+
+def _png_chunk(kind: bytes, body: bytes) -> bytes:
+    return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+
+
+def test_broken_and_oversized_pngs_are_image_errors(shared_data, tmp_path):
+    png = (shared_data / "cornell/pcd0100r.png").read_bytes()
+    bad = tmp_path / "pcd0100r.png"
+    bad.write_bytes(png[:33] + b"\x00\x00\x00\x04x{[\xeb" + png[33:])  # Pillow: SyntaxError
+    with pytest.raises(ImageError, match="cannot read image") as e:
+        read_rgb(bad)
+    assert e.value.path == bad
+    ihdr = _png_chunk(b"IHDR", struct.pack(">IIBBBBB", 9000, 9000, 8, 2, 0, 0, 0))
+    bad.write_bytes(png[:8] + ihdr + png[33:])  # 81 Mpx: refused before decoding
+    with pytest.raises(ImageError, match="9000x9000 pixels is more than"):
+        read_rgb(bad)

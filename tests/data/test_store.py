@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import io
 import json
+import zipfile
 
 import numpy as np
 import pytest
@@ -98,3 +100,40 @@ def test_unwritable_folder_is_a_clear_error(tmp_path):
     blocker.write_text("x")
     with pytest.raises(DataError, match="file"):
         SceneWriter(blocker / "ds")
+
+
+def test_malformed_manifests_are_format_errors(tmp_path):
+    root = tmp_path / "ds"
+    with SceneWriter(root) as w:
+        w.write(make_scene("s0"))
+    manifest = json.loads((root / MANIFEST).read_text())
+    entry = manifest["scenes"]["s0"]
+    for scenes in ([], {"s0": ["x"]}, {"s0": {**entry, "file": "../../elsewhere.npz"}}):
+        (root / MANIFEST).write_text(json.dumps({**manifest, "scenes": scenes}))
+        with pytest.raises(FormatError, match=MANIFEST):
+            SceneStore(root)
+    (root / MANIFEST).write_text(json.dumps({**manifest, "meta": 3}))
+    with pytest.raises(FormatError, match="must be JSON objects"):
+        SceneStore(root)
+
+
+def test_damaged_scene_files_are_data_errors(tmp_path):
+    root = tmp_path / "ds"
+    with SceneWriter(root) as w:
+        w.write(make_scene("s0"))
+    npz = root / "scenes/s0.npz"
+    good = npz.read_bytes()
+    with zipfile.ZipFile(npz) as z:
+        info = z.getinfo("rgb.npy")
+    start = info.header_offset + 30 + len(info.filename) + len(info.extra)
+    damaged = bytearray(good)
+    damaged[start + 8 : start + 40] = b"\xff" * 32  # the deflate stream of rgb.npy
+    npz.write_bytes(bytes(damaged))
+    with pytest.raises(DataError, match="not a readable scene file") as e:
+        SceneStore(root)[0]
+    assert e.value.path == npz
+    buf = io.BytesIO()
+    np.savez_compressed(buf, header=np.frombuffer(b"[1, 2]", np.uint8), rgb=np.zeros((2, 2, 3)))
+    npz.write_bytes(buf.getvalue())
+    with pytest.raises(DataError, match="not a readable scene file"):
+        SceneStore(root)[0]

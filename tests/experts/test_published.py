@@ -215,3 +215,17 @@ def test_hostile_stride0_import_is_refused_within_memory_and_time(tmp_path: Path
     assert got["seconds"] < hostile.BOUND_SECONDS
     assert got["peak_above_baseline_mb"] <= hostile.bound_mb(got["file_mb"])
     assert not (tmp_path / "hostile.safetensors").exists()
+
+
+def test_a_huge_memo_index_costs_no_memory(weights: Path, tmp_path: Path):
+    # found by benchmarks/fuzz.py: one flipped bit made a LONG_BINPUT index of ~1e9, for which
+    # the C unpickler allocates and clears its memo (8 GB); here 0x02000473 would be 512 MB
+    data = bytearray(weights.read_bytes())
+    assert data[13859:13864] == b"r\x73\x04\x00\x00"  # LONG_BINPUT 1139
+    data[13863] = 0x02
+    path = tmp_path / "memo.pt"
+    path.write_bytes(bytes(data))
+    hostile = load_benchmark("hostile_import")
+    got = hostile.measure_import(path, tmp_path)
+    assert got["exit_code"] == 0, got["message"]  # the memo index is harmless: same model
+    assert got["peak_above_baseline_mb"] <= hostile.bound_mb(got["file_mb"])

@@ -177,3 +177,11 @@ def test_register_a_user_expert_with_two_adapters(tmp_path):
     finally:
         unregister("toy")
     assert "toy" not in available()
+
+
+@pytest.mark.parametrize("card", [[1, 2], {"options": [1]}, {"tag": 7}])
+def test_malformed_model_cards_are_weights_errors(tmp_path, card):
+    w = save_weights(create("ggcnn"), tmp_path / "ok.safetensors")
+    (tmp_path / "ok.json").write_text(json.dumps(card))
+    with pytest.raises(WeightsError, match="ok.json"):
+        create("ggcnn", weights=w.file)

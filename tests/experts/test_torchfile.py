@@ -161,3 +161,26 @@ def test_cyclic_modules_are_refused(tmp_path: Path):
     hostile.write_torch_file(path, root, storages)
     with pytest.raises(WeightsError, match="nested deeper than 32"):
         read_grconvnet(path)
+
+
+def test_non_finite_weights_are_refused(tmp_path: Path):
+    root, storages = hostile.grconvnet_pickle()
+    params, name = hostile.tensor_at(root, "conv1.bias")
+    old = params[name]
+    values = np.frombuffer(old.storage.data, dtype="<f4").copy()
+    values[3] = np.nan
+    nan = floats("nan", values)
+    params[name] = hostile.Tensor(nan, 0, old.size, old.stride)
+    path = tmp_path / "nan.pt"
+    hostile.write_torch_file(path, root, [*(s for s in storages if s is not old.storage), nan])
+    with pytest.raises(WeightsError, match=r"nan\.pt: conv1\.bias holds NaN"):
+        read_grconvnet(path)
+
+
+def test_more_tensors_than_any_real_model_are_refused(tmp_path: Path):
+    store = floats("s", np.zeros(4))
+    path = tmp_path / "many.pt"  # tensors of no element, but each costs time
+    tensors = {f"t{k}": hostile.Tensor(store, 0, (0,), (1,), False) for k in range(10_001)}
+    write_tensors(path, tensors, [store])
+    with pytest.raises(WeightsError, match="more than 10000 tensors"):
+        read_torch_pickle(path)

@@ -75,7 +75,16 @@ def _entry(sample: Sample, file: str) -> dict[str, Any]:
     }
 
 
-_DAMAGED = (OSError, EOFError, KeyError, ValueError, TypeError, zipfile.BadZipFile, zlib.error)
+_DAMAGED = (
+    OSError,
+    EOFError,
+    KeyError,
+    ValueError,
+    TypeError,
+    NotImplementedError,
+    zipfile.BadZipFile,
+    zlib.error,
+)
 """What reading a damaged scene file raises (zip, deflate, ``.npy`` header, JSON header)."""
 
 
@@ -245,6 +254,9 @@ class SceneStore(GraspDataset):
         try:
             with np.load(path, allow_pickle=False) as z:
                 get = {k: z[k] for k in z.files}
+            for name, value in get.items():
+                if not isinstance(value, np.ndarray):  # numpy gives raw bytes for a non-.npy
+                    raise DataError(f"not a readable scene file: {name} is not an array", path)
             header = json.loads(get.pop("header").tobytes())
             camera = header.get("camera")
             sample = Sample(

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from ecnn.errors import WeightsError
@@ -87,7 +88,7 @@ def read_grconvnet(path: str | Path) -> PublishedGRConvNet:
     model = parse_torch_pickle(data, source, _architecture_limit(source))
     tensors = state_dict(model)
     for key, t in tensors.items():
-        if t.is_floating_point() and not bool(t.isfinite().all()):
+        if t.is_floating_point() and not np.isfinite(t.numpy()).all():
             raise WeightsError(f"{source}: {key} holds NaN or infinite weights")
     return PublishedGRConvNet(
         state_dict=tensors,

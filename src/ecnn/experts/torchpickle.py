@@ -18,7 +18,7 @@ import pickle
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, ClassVar
 
 import torch
 
@@ -26,6 +26,8 @@ from ecnn.errors import UnsafePickleError, WeightsError
 
 MAX_NESTING = 32
 """Deepest module nesting accepted (GR-ConvNet has 3); deeper or cyclic nesting is refused."""
+MAX_TENSORS = 10_000
+"""Most tensors a file may build (GR-ConvNet has 115): each costs time even when empty."""
 
 STORAGE_DTYPES = {
     "FloatStorage": torch.float32,
@@ -144,6 +146,7 @@ class Storages:
         self._fits, self._load = fits, load
         self.declared: dict[str, _Storage] = {}
         self.nbytes = 0
+        self.tensors = 0
         self._views: dict[tuple[str, int, int], _Storage] = {}
         self._spans: dict[str, list[tuple[int, int]]] = collections.defaultdict(list)
         self._data: dict[str, torch.Tensor] = {}
@@ -187,6 +190,9 @@ class Storages:
         self, storage: _Storage, offset: int, size: tuple[int, ...], stride: tuple[int, ...]
     ) -> torch.Tensor:
         """The tensor ``as_strided(storage, size, stride, offset)`` once the view is checked."""
+        self.tensors += 1
+        if self.tensors > MAX_TENSORS:
+            raise WeightsError(f"{self.source}: more than {MAX_TENSORS} tensors")
         if len(size) != len(stride):
             raise WeightsError(f"{self.source}: tensor size {size} and stride {stride} differ")
         dims = sorted((t, s) for s, t in zip(size, stride, strict=True) if s > 1)
@@ -224,11 +230,16 @@ class Storages:
                     raise WeightsError(f"{self.source}: two tensors overlap in storage {key!r}")
 
 
-class RestrictedUnpickler(pickle.Unpickler):
+class RestrictedUnpickler(pickle._Unpickler):
     """An unpickler that resolves only the allow-list above; anything else is refused.
 
-    Each instance makes its own placeholder classes, so a pickle cannot alter them for the next
-    one. Tensors are views on ``storages`` (None: a pickle that may hold no storage).
+    It is the standard library's Python unpickler: the C one allocates its memo up to any index
+    a pickle names (one flipped bit in a ``LONG_BINPUT`` asked for 8 GB). Only modules take
+    state (``BUILD``; a tensor's ``__setstate__`` would re-stride it past the view checks),
+    ``OrderedDict`` is built empty and ``set`` only of strings (either could otherwise iterate
+    a tensor, once per reference). Each instance makes its own placeholder classes, so a pickle
+    cannot alter them for the next one. Tensors are views on ``storages`` (None: a pickle that
+    may hold no storage).
     """
 
     def __init__(self, file: BinaryIO, source: Path, storages: Storages | None = None):
@@ -240,12 +251,32 @@ class RestrictedUnpickler(pickle.Unpickler):
         }
         self._names: dict[str, Any] = {
             **classes,
-            "collections.OrderedDict": collections.OrderedDict,
-            "builtins.set": set,
-            "__builtin__.set": set,
+            "collections.OrderedDict": self._ordered_dict,
+            "builtins.set": self._set,
+            "__builtin__.set": self._set,
             "torch._utils._rebuild_tensor_v2": self._rebuild_tensor,
             "torch._utils._rebuild_parameter": self._rebuild_parameter,
         }
+
+    def _load_build(self) -> None:
+        if not isinstance(self.stack[-2], PickledModule):
+            raise UnsafePickleError(
+                f"{self._source}: the pickle sets the state of a "
+                f"{type(self.stack[-2]).__name__}; only modules take state"
+            )
+        pickle._Unpickler.load_build(self)
+
+    dispatch: ClassVar[dict] = {**pickle._Unpickler.dispatch, pickle.BUILD[0]: _load_build}
+
+    def _ordered_dict(self, *args: Any) -> collections.OrderedDict:
+        if args:
+            raise UnsafePickleError(f"{self._source}: OrderedDict built from arguments")
+        return collections.OrderedDict()
+
+    def _set(self, items: Any = ()) -> set[str]:
+        if not isinstance(items, list | tuple) or not all(isinstance(i, str) for i in items):
+            raise UnsafePickleError(f"{self._source}: a set of other things than names")
+        return set(items)
 
     def find_class(self, module: str, name: str) -> Any:
         qualname = f"{module}.{name}"

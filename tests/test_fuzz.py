@@ -1,0 +1,41 @@
+"""A seeded sample of the byte-level fuzzing in ``benchmarks/fuzz.py``: real files, mutated."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from conftest import load_benchmark
+
+fuzz = load_benchmark("fuzz")
+SAMPLE = 30
+
+
+def test_mutations_are_seeded_and_of_every_kind():
+    data, donor = bytes(range(256)) * 8, b"\xaa" * 1000
+    first = [fuzz.mutate(data, donor, np.random.default_rng([3, k])) for k in range(200)]
+    again = [fuzz.mutate(data, donor, np.random.default_rng([3, k])) for k in range(200)]
+    assert first == again
+    assert {op for op, _ in first} == set(fuzz.OPERATIONS)
+    assert all(m != data for op, m in first if op in ("truncate", "insert"))
+
+
+def test_sampled_mutations_of_every_format_end_typed_or_correct(shared_data: Path, tmp_path: Path):
+    report = fuzz.run(SAMPLE, seed=0, workers=1, scratch=tmp_path)
+    assert set(report["formats"]) == set(fuzz.BY_NAME)
+    for name, counts in report["formats"].items():
+        assert counts["ok"] + counts["typed"] == SAMPLE, (name, report["examples"].get(name))
+        assert counts["typed_unnamed"] == 0, (name, report["examples"].get(name))
+    # neither vacuous: mutations are caught, and some still read correctly
+    assert report["totals"]["typed"] > 0 and report["totals"]["ok"] > 0
+
+
+def test_a_crash_and_a_hang_are_counted_and_the_run_goes_on(shared_data: Path, tmp_path: Path):
+    formats = ("self-test-crash", "self-test-hang", "cornell-labels")
+    report = fuzz.run(2, seed=0, workers=2, formats=formats, timeout=3.0, scratch=tmp_path)
+    counts = report["formats"]
+    assert counts["self-test-crash"]["crash"] == 2 and counts["self-test-hang"]["hang"] == 2
+    labels = counts["cornell-labels"]
+    assert labels["ok"] + labels["typed"] == 2
+    assert all(e["exit"] < 0 for e in report["examples"]["self-test-crash"])  # killed by a signal
