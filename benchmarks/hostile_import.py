@@ -27,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -190,14 +191,21 @@ def write_torch_file(path: Path, root: Any, storages: list[Storage], fmt: str = 
             f.write(struct.pack("<q", s.numel) + s.data)
 
 
+def with_tensor(key: str, make: Callable[[Tensor], Tensor]) -> tuple[Module, list[Storage]]:
+    """GR-ConvNet v3's pickle objects with tensor ``key`` (and its storage) replaced by
+    ``make(old_tensor)``, and the storages to write."""
+    root, storages = grconvnet_pickle()
+    params, name = tensor_at(root, key)
+    old = params[name]
+    params[name] = new = make(old)
+    return root, [*(s for s in storages if s is not old.storage), new.storage]
+
+
 def write_hostile(path: Path, rows: int = 60000, fmt: str = "legacy") -> None:
     """GR-ConvNet v3 whose ``conv6.weight`` is a ``rows`` x ``rows`` stride-0 view of one float."""
-    root, storages = grconvnet_pickle()
-    params, name = tensor_at(root, "conv6.weight")
     one = Storage("bomb", "FloatStorage", 1, struct.pack("<f", 0.5))
-    kept = [s for s in storages if s is not params[name].storage]
-    params[name] = Tensor(one, 0, (rows, rows), (0, 0))
-    write_torch_file(path, root, [*kept, one], fmt)
+    root, storages = with_tensor("conv6.weight", lambda _: Tensor(one, 0, (rows, rows), (0, 0)))
+    write_torch_file(path, root, storages, fmt)
 
 
 _CHILD = """

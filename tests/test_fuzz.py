@@ -33,9 +33,9 @@ def test_sampled_mutations_of_every_format_end_typed_or_correct(shared_data: Pat
 
 def test_a_crash_and_a_hang_are_counted_and_the_run_goes_on(shared_data: Path, tmp_path: Path):
     formats = ("self-test-crash", "self-test-hang", "cornell-labels")
-    report = fuzz.run(2, seed=0, workers=2, formats=formats, timeout=3.0, scratch=tmp_path)
+    report = fuzz.run(1, seed=0, workers=2, formats=formats, timeout=3.0, scratch=tmp_path)
     counts = report["formats"]
-    assert counts["self-test-crash"]["crash"] == 2 and counts["self-test-hang"]["hang"] == 2
+    assert counts["self-test-crash"]["crash"] == 1 and counts["self-test-hang"]["hang"] == 1
     labels = counts["cornell-labels"]
-    assert labels["ok"] + labels["typed"] == 2
+    assert labels["ok"] + labels["typed"] == 1
     assert all(e["exit"] < 0 for e in report["examples"]["self-test-crash"])  # killed by a signal

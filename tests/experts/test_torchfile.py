@@ -134,13 +134,12 @@ def test_zip_entry_sizes_are_checked_before_reading(tmp_path: Path):
 
 
 def test_storages_beyond_the_architecture_are_refused(tmp_path: Path):
-    root, storages = hostile.grconvnet_pickle()
-    params, name = hostile.tensor_at(root, "conv6.weight")
-    old = params[name]
-    padded = floats("padded", np.zeros(old.storage.numel + 20000))
-    params[name] = hostile.Tensor(padded, 0, old.size, old.stride)
+    def padded(old):
+        store = floats("padded", np.zeros(old.storage.numel + 20000))
+        return hostile.Tensor(store, 0, old.size, old.stride)
+
     path = tmp_path / "padded.pt"
-    hostile.write_torch_file(path, root, [*(s for s in storages if s is not old.storage), padded])
+    hostile.write_torch_file(path, *hostile.with_tensor("conv6.weight", padded))
     with pytest.raises(WeightsError, match=r"storages hold \d+ elements; the architecture"):
         read_grconvnet(path)
 
@@ -164,15 +163,13 @@ def test_cyclic_modules_are_refused(tmp_path: Path):
 
 
 def test_non_finite_weights_are_refused(tmp_path: Path):
-    root, storages = hostile.grconvnet_pickle()
-    params, name = hostile.tensor_at(root, "conv1.bias")
-    old = params[name]
-    values = np.frombuffer(old.storage.data, dtype="<f4").copy()
-    values[3] = np.nan
-    nan = floats("nan", values)
-    params[name] = hostile.Tensor(nan, 0, old.size, old.stride)
+    def with_nan(old):
+        values = np.frombuffer(old.storage.data, dtype="<f4").copy()
+        values[3] = np.nan
+        return hostile.Tensor(floats("nan", values), 0, old.size, old.stride)
+
     path = tmp_path / "nan.pt"
-    hostile.write_torch_file(path, root, [*(s for s in storages if s is not old.storage), nan])
+    hostile.write_torch_file(path, *hostile.with_tensor("conv1.bias", with_nan))
     with pytest.raises(WeightsError, match=r"nan\.pt: conv1\.bias holds NaN"):
         read_grconvnet(path)
 
