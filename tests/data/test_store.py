@@ -137,3 +137,7 @@ def test_damaged_scene_files_are_data_errors(tmp_path):
     npz.write_bytes(buf.getvalue())
     with pytest.raises(DataError, match="not a readable scene file"):
         SceneStore(root)[0]
+    with zipfile.ZipFile(npz, "w") as z:  # an .npy header numpy cannot tokenize
+        z.writestr("header.npy", b"\x93NUMPY\x01\x00\x10\x00{'shape': (3,     \n")
+    with pytest.raises(DataError, match="not a readable scene file"):
+        SceneStore(root)[0]

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import io
 import json
+import tokenize
 import zipfile
 import zlib
 from pathlib import Path
@@ -84,6 +85,7 @@ _DAMAGED = (
     NotImplementedError,
     zipfile.BadZipFile,
     zlib.error,
+    tokenize.TokenError,  # numpy tokenizes old-style .npy headers
 )
 """What reading a damaged scene file raises (zip, deflate, ``.npy`` header, JSON header)."""
 
