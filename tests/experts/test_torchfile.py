@@ -158,7 +158,7 @@ def test_cyclic_modules_are_refused(tmp_path: Path):
     root.state["_modules"]["res1"].state["_modules"]["loop"] = root
     path = tmp_path / "cycle.pt"
     hostile.write_torch_file(path, root, storages)
-    with pytest.raises(WeightsError, match="nested deeper than 32"):
+    with pytest.raises(WeightsError, match=r"cycle\.pt: modules nested deeper than 32"):
         read_grconvnet(path)
 
 

@@ -56,24 +56,28 @@ MODULE_CLASSES = frozenset(
 class PickledModule:
     """Inert stand-in for a pickled ``nn.Module``: it only keeps the state the pickle gives.
 
-    ``qualname`` is the original ``module.Class``; ``state`` the module's ``__dict__``
+    ``qualname`` is the original ``module.Class``, ``source`` the file it came from; ``state``
+    the module's ``__dict__``
     (``_parameters``, ``_buffers``, ``_modules`` and hyperparameters such as ``p``).
     """
 
     qualname = ""
+    source = ""
 
     def __init__(self) -> None:
         self.state: dict[str, Any] = {}
 
     def __setstate__(self, state: Any) -> None:
         if not isinstance(state, dict):
-            raise UnsafePickleError(f"{self.qualname}: module state is {type(state).__name__}")
+            raise UnsafePickleError(
+                f"{self.source}: {self.qualname}: module state is {type(state).__name__}"
+            )
         self.state = dict(state)
 
     def _field(self, name: str) -> dict[str, Any]:
         value = self.state.get(name) or {}
         if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
-            raise WeightsError(f"{self.qualname}: {name} is not a dict by name")
+            raise WeightsError(f"{self.source}: {self.qualname}: {name} is not a dict by name")
         return {k: v for k, v in value.items() if v is not None}
 
     def children(self) -> dict[str, PickledModule]:
@@ -85,18 +89,24 @@ class PickledModule:
         own = {**self._field("_parameters"), **self._field("_buffers")}
         for name, value in own.items():
             if not isinstance(value, torch.Tensor):
-                raise WeightsError(f"{self.qualname}: {name} is {type(value).__name__}")
+                raise WeightsError(
+                    f"{self.source}: {self.qualname}: {name} is {type(value).__name__}"
+                )
         return own
 
 
 def state_dict(module: PickledModule, prefix: str = "") -> dict[str, torch.Tensor]:
     """The ``nn.Module.state_dict()`` the pickled module would have (keys as torch names them)."""
     if prefix.count(".") >= MAX_NESTING:
-        raise WeightsError(f"modules nested deeper than {MAX_NESTING} (or in a cycle) at {prefix}")
+        raise WeightsError(
+            f"{module.source}: modules nested deeper than {MAX_NESTING} (or in a cycle) at {prefix}"
+        )
     out = {prefix + k: v.clone() for k, v in module.tensors().items()}
     for name, child in module.children().items():
         if not isinstance(child, PickledModule):
-            raise WeightsError(f"submodule {prefix + name!r} is {type(child).__name__}")
+            raise WeightsError(
+                f"{module.source}: submodule {prefix + name!r} is {type(child).__name__}"
+            )
         out.update(state_dict(child, f"{prefix}{name}."))
     return out
 
@@ -246,7 +256,9 @@ class RestrictedUnpickler(pickle._Unpickler):
         super().__init__(file)
         self._source, self._storages = source, storages
         classes = {
-            name: type(name.rsplit(".", 1)[1], (PickledModule,), {"qualname": name})
+            name: type(
+                name.rsplit(".", 1)[1], (PickledModule,), {"qualname": name, "source": str(source)}
+            )
             for name in MODULE_CLASSES
         }
         self._names: dict[str, Any] = {
