@@ -137,6 +137,14 @@ def test_damaged_scene_files_are_data_errors(tmp_path):
     npz.write_bytes(buf.getvalue())
     with pytest.raises(DataError, match="not a readable scene file"):
         SceneStore(root)[0]
+    flagged = bytearray(good)  # every entry flagged as encrypted in the central directory
+    at = flagged.find(b"PK\x01\x02")
+    while at >= 0:
+        flagged[at + 8] |= 1
+        at = flagged.find(b"PK\x01\x02", at + 4)
+    npz.write_bytes(bytes(flagged))
+    with pytest.raises(DataError, match="not a readable scene file"):
+        SceneStore(root)[0]
     with zipfile.ZipFile(npz, "w") as z:  # an .npy header numpy cannot tokenize
         z.writestr("header.npy", b"\x93NUMPY\x01\x00\x10\x00{'shape': (3,     \n")
     with pytest.raises(DataError, match="not a readable scene file"):

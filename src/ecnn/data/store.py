@@ -83,6 +83,7 @@ _DAMAGED = (
     ValueError,
     TypeError,
     NotImplementedError,
+    RuntimeError,  # zipfile: an entry flagged as encrypted
     zipfile.BadZipFile,
     zlib.error,
     tokenize.TokenError,  # numpy tokenizes old-style .npy headers
