@@ -6,51 +6,102 @@ import html
 from pathlib import Path
 from typing import Any
 
-from ecnn.evaluate.run import table
+from ecnn.evaluate.run import table, usage_table
 from ecnn.fileio import write_bytes
 from ecnn.trial import markdown
 
 
+def _data_rows(domain: str, generated: dict[str, Any]) -> list[str]:
+    return [
+        f"| {domain} | {name} | {g['scenes']} | {g['grasps']} | "
+        f"{g['success_rate_antipodal']:.3f} | {g['success_rate_random']:.3f} | "
+        f"{g['invalid']:.3f} |"
+        for name, g in generated.items()
+    ]
+
+
+def _diversity(ev: dict[str, Any]) -> str:
+    d = ev.get("diversity")
+    if not d:
+        return ""
+    low, high = d["share_ci"]
+    return (
+        f"Diversity: on {d['share']:.3f} [{low:.3f}, {high:.3f}] of the test grasps the best "
+        f"expert ({ev['best_expert']}) is wrong and another calibrated expert is right."
+    )
+
+
 def _markdown(result: dict[str, Any], figures: list[Path]) -> str:
     ev, tr = result["evaluation"], result["trials"]
-    gen = result["generated"]
+    control = result.get("control")
     lines = [
         "# ecnn demo report",
         "",
         f"Seed {result['seed']}{', quick size' if result['quick'] else ''}. Test objects are "
         "random_urdfs 750-899, gate-train objects 600-749, expert-train objects 000-599; the "
-        "hold-out 900-999 is not used.",
+        "hold-out 900-999 is not used. The experts come from their own source domains (their "
+        "model cards); the gates train on the deployment domain's gate-train set only.",
         "",
         "## Data",
         "",
-        "| set | scenes | grasps | antipodal success | random success | invalid |",
-        "|---|---|---|---|---|---|",
+        "| domain | set | scenes | grasps | antipodal success | random success | invalid |",
+        "|---|---|---|---|---|---|---|",
+        *_data_rows("deployment", result["generated"]),
+        *(_data_rows("control", control["generated"]) if control else []),
     ]
-    for name, g in gen.items():
-        lines.append(
-            f"| {name} | {g['scenes']} | {g['grasps']} | "
-            f"{g['success_rate_antipodal']:.3f} | {g['success_rate_random']:.3f} | "
-            f"{g['invalid']:.3f} |"
-        )
+    domain = result.get("domain", {}).get("description", "")
     lines += [
         "",
-        "## Grasp classification accuracy (paper Fig. 3)",
+        "## Grasp classification accuracy, deployment domain (paper Fig. 3)",
         "",
-        f"{ev['grasps']} labelled grasps in {ev['scenes']} test scenes "
-        f"({ev['positives']} successes); 95 % bootstrap intervals over scenes; best "
-        f"single expert: {ev['best_expert']}.",
+        f"Deployment domain: {domain}." if domain else "",
+        "",
+        f"{ev['grasps']} labelled grasps in {ev['scenes']} test scenes of {ev['objects']} "
+        f"objects ({ev['positives']} successes); {ev['interval']}. The last column is the "
+        "paired difference in accuracy from the best expert (same resampled objects). The oracle "
+        "counts a grasp as right when any calibrated expert is; the oracle of {best expert, "
+        "always-fail} is what an expert that never says success adds to the best one, so only "
+        "the oracle's excess over it is headroom a gate could win.",
         "",
         table(ev),
         "",
+        _diversity(ev),
+        "",
     ]
+    if control:
+        cev = control["evaluation"]
+        lines += [
+            "## Control domain",
+            "",
+            f"{control['domain']['description']}: the same experts, combiners trained on this "
+            f"domain's gate-train set; {cev['grasps']} grasps in {cev['scenes']} test scenes.",
+            "",
+            table(cev),
+            "",
+            _diversity(cev),
+            "",
+        ]
+    if any("gate_usage" in r for r in ev["rows"]):
+        lines += [
+            "## Gate usage",
+            "",
+            "Mean weight of each expert on the test grasps (share of grasps on which it alone "
+            "has the largest weight; tied: grasps where several share it), mean weight entropy "
+            "in nats (the maximum is a uniform gate), and the test scenes whose grasps do not "
+            "all have the same top expert.",
+            "",
+            usage_table(ev),
+            "",
+        ]
     if ev.get("detection"):
         det = ", ".join(f"{k} {v:.3f}" for k, v in ev["detection"].items())
         lines += [f"IoU detection accuracy (top-1 proposal): {det}.", ""]
     lines += [
         "## Panda grasp trials (paper Table I)",
         "",
-        f"{tr['trials_per_object']} scenes per object, the same scene and candidates for "
-        "every policy; best policy per row in bold.",
+        f"{tr['trials_per_object']} scenes per object ({tr['trials_per_policy']} trials per "
+        "policy), the same scene and candidates for every policy; best policy per row in bold; "
+        "95 % Wilson intervals; McNemar p-value (discordant scenes policy:best expert).",
         "",
         markdown(tr),
         "",

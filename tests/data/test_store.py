@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import zipfile
@@ -9,9 +10,11 @@ import zipfile
 import numpy as np
 import pytest
 
+from ecnn.cli import main
 from ecnn.data.sample import Sample
 from ecnn.data.store import MANIFEST, SceneStore, SceneWriter
 from ecnn.errors import DataError, FormatError, ImageError
+from ecnn.grasp import GraspBatch
 
 from conftest import make_scene
 
@@ -149,3 +152,69 @@ def test_damaged_scene_files_are_data_errors(tmp_path):
         z.writestr("header.npy", b"\x93NUMPY\x01\x00\x10\x00{'shape': (3,     \n")
     with pytest.raises(DataError, match="not a readable scene file"):
         SceneStore(root)[0]
+
+
+def _with_dense(s: Sample, n: int = 6) -> Sample:
+    rng = np.random.default_rng(3)
+    dense = GraspBatch.create(rng.uniform(10, 50, n), rng.uniform(10, 50, n), 0.57, 12.0, 0.5)
+    return s.replace(dense_grasps=dense, dense_quality=rng.uniform(0, 1, n).astype(np.float32))
+
+
+def test_dense_labels_round_trip_and_old_files_still_load(tmp_path):
+    with SceneWriter(tmp_path / "ds") as w:
+        w.write(_with_dense(make_scene("s000")))
+        w.write(make_scene("s001", seed=1))  # a scene without dense labels (an older file)
+    store = SceneStore(tmp_path / "ds")
+    dense, plain = store[0], store[1]
+    assert dense.dense_grasps == _with_dense(make_scene("s000")).dense_grasps
+    assert dense.dense_quality.dtype == np.float32 and len(dense.dense_quality) == 6
+    assert plain.dense_grasps is None and plain.dense_quality is None
+
+
+def test_dense_labels_must_match_their_grasps(tmp_path):
+    s = _with_dense(make_scene("s000"))
+    for bad, match in (
+        (s.replace(dense_quality=None), "together"),
+        (s.replace(dense_quality=s.dense_quality[:3]), "shape"),
+        (s.replace(dense_quality=s.dense_quality + 2), r"\[0, 1\]"),
+    ):
+        with SceneWriter(tmp_path) as w, pytest.raises(ImageError, match=match):
+            w.write(bad)
+    assert not list((tmp_path / "scenes").iterdir())
+
+
+def test_scene_files_are_deterministic_and_hashed_in_the_manifest(tmp_path):
+    for root in (tmp_path / "a", tmp_path / "b"):
+        with SceneWriter(root) as w:
+            w.write(make_scene("s000"))
+    a, b = (p / "scenes" / "s000.npz" for p in (tmp_path / "a", tmp_path / "b"))
+    assert a.read_bytes() == b.read_bytes()
+    entry = SceneStore(tmp_path / "a").entry(0)
+    assert entry["sha256"] == hashlib.sha256(a.read_bytes()).hexdigest()
+    assert entry["bytes"] == a.stat().st_size
+    assert SceneStore(tmp_path / "a").content_hash(0) == entry["sha256"]
+
+
+def test_dataset_info_says_what_a_half_written_folder_lacks(tmp_path, capsys):
+    root = tmp_path / "ds"
+    w = SceneWriter(root, expected=["s000", "s001", "s002"], flush_every=100)
+    w.write(make_scene("s000"))  # then killed: the manifest does not list s000 yet
+    (root / "scenes" / ".s001.npz.x1y2.tmp.npz").write_bytes(b"half a scene")
+    assert main(["dataset", "info", str(root), "--json"]) == 0
+    check = json.loads(capsys.readouterr().out)["completeness"]
+    assert check["complete"] is False
+    assert (check["scenes_expected"], check["scenes_present"]) == (3, 1)
+    assert check["scenes_missing"] == ["s001", "s002"] and check["not_in_manifest"] == ["s000"]
+    assert check["temp_files"] == ["scenes/.s001.npz.x1y2.tmp.npz"]
+    assert main(["dataset", "info", str(root)]) == 0
+    text = capsys.readouterr().out
+    assert "complete: no (1 scenes present, 3 expected)" in text
+    assert "2 expected scenes without a file: s001, s002" in text
+    assert "1 orphan temporary files" in text
+    w.__exit__(None, None, None)
+    with SceneWriter(root, expected=["s000", "s001", "s002"]) as w:  # the resumed run
+        for sid in ("s001", "s002"):
+            w.write(make_scene(sid))
+    assert SceneStore(root).check()["complete"]
+    (root / "scenes" / "s002.npz").write_bytes((root / "scenes" / "s001.npz").read_bytes())
+    assert SceneStore(root).check()["checksum_mismatch"] == ["s002"]

@@ -6,28 +6,54 @@ import argparse
 from typing import Any
 
 from ecnn.cli.common import add_command
+from ecnn.cli.sim import add_sensor_arguments
 
 
 def _trial(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     from tqdm import tqdm
 
     from ecnn.ensemble import bundled, load_ensembles
-    from ecnn.evaluate.run import ensemble_files
+    from ecnn.evaluate.provenance import leak_check
+    from ecnn.evaluate.run import ensemble_files, gate_provenances, gate_records, validation_choice
+    from ecnn.sim.objects import parse_objects
     from ecnn.trial import TrialSettings, markdown, run_trials
 
-    ensembles = load_ensembles(ensemble_files(args.ensemble or [bundled()]))
+    files = ensemble_files(args.ensemble or [bundled()])
+    ensembles = load_ensembles(files)
     first = ensembles[0]
-    policies = (
-        args.policies.split(",") if args.policies else first.names + [e.kind for e in ensembles]
+    policies = [
+        p.strip()
+        for p in (
+            args.policies.split(",") if args.policies else first.names + [e.kind for e in ensembles]
+        )
+        if p.strip()
+    ]
+    cards = gate_records(files)
+    gates = {k: v for k, v in gate_provenances(files, cards, ensembles).items() if k in policies}
+    leak = leak_check(
+        [o.object_id for o in parse_objects(args.objects)],
+        first.experts if gates else [e for e in first.experts if e.name in policies],
+        gates,
+        f"--objects {args.objects}",
+        args.allow_overlap,
     )
     settings = TrialSettings(
-        args.objects, args.poses, args.repeats, args.seed, args.arm, args.candidates
+        args.objects,
+        args.poses,
+        args.repeats,
+        args.seed,
+        args.arm,
+        args.candidates,
+        sensor=args.sensor,
+        appearance=args.appearance,
     )
     result = run_trials(
         ensembles,
-        [p.strip() for p in policies if p.strip()],
+        policies,
         settings,
         lambda jobs: tqdm(jobs, desc="trials", unit="scene", disable=None),
+        chosen=validation_choice(cards, first.names),
+        leak=leak,
     )
     return result, markdown(result)
 
@@ -55,3 +81,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--candidates", type=int, default=64, help="antipodal candidates per scene")
     p.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    add_sensor_arguments(p)
+    p.add_argument(
+        "--allow-overlap",
+        action="store_true",
+        help="run even if trial objects were used to train or validate a model (marked ‡)",
+    )

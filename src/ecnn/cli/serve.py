@@ -1,0 +1,48 @@
+"""``ecnn serve``: the grasp service over HTTP (FastAPI + uvicorn)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from typing import Any
+
+from ecnn.cli.common import add_command
+from ecnn.cli.predict import add_scorer_arguments
+
+log = logging.getLogger(__name__)
+
+
+def _serve(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    from ecnn.errors import ConfigError
+
+    try:
+        import uvicorn
+
+        from ecnn.serve import ServeSettings, create_app
+    except ImportError as e:
+        raise ConfigError(
+            f"ecnn serve needs the 'serve' extra (pip install 'ecnn[serve]'): {e}"
+        ) from e
+    from ecnn.predict import load_scorer
+
+    if args.max_request_mb <= 0 or args.top < 1 or args.candidates < 1:
+        raise ConfigError("--max-request-mb, --top and --candidates must be positive")
+    scorer = load_scorer(args.ensemble, args.expert, args.weights)
+    settings = ServeSettings(
+        args.candidates, args.proposals, args.seed, args.top, int(args.max_request_mb * 2**20)
+    )
+    app = create_app(scorer, settings)
+    log.info("serving on http://%s:%d (OpenAPI page: /docs)", args.host, args.port)
+    uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
+    return {"host": args.host, "port": args.port, "stopped": True}, "stopped"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``serve`` command."""
+    p = add_command(sub, "serve", _serve, "serve grasps over HTTP (POST /grasps, GET /health)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (127.0.0.1)")
+    p.add_argument("--port", type=int, default=8000, help="port (8000)")
+    add_scorer_arguments(p)
+    p.add_argument(
+        "--max-request-mb", type=float, default=32.0, help="largest request body, MiB (32)"
+    )
