@@ -205,11 +205,13 @@ def _safetensors(folder: Path, target: str) -> None:
 
 
 def _scenes(folder: Path, target: str) -> None:
+    from ecnn.data import dataset_info
     from ecnn.data.store import SceneStore
 
     store = SceneStore(folder)
     for sample in store:
         check_sample(sample)
+    dataset_info(store)  # what ``ecnn dataset info`` adds: completeness and checksums
 
 
 VIEW = f"0_{JACQUARD_OBJECT}_"
@@ -276,7 +278,7 @@ def build_fixtures(work: Path) -> None:
     shutil.copy(SHARED / PUBLISHED, work / "grconvnet" / Path(PUBLISHED).name)
     for suffix in (".safetensors", ".json"):
         shutil.copy(WEIGHTS_DIR / f"ggcnn-sim-v1{suffix}", work / "weights")
-    with SceneWriter(work / "scenes", meta={"fuzz": True}) as writer:
+    with SceneWriter(work / "scenes", meta={"fuzz": True}, expected=["s0", "s1"]) as writer:
         for k in range(2):
             writer.write(make_scene(f"s{k}", k))
     (work / "donors" / "scenes").mkdir()

@@ -118,6 +118,9 @@ def test_malformed_manifests_are_format_errors(tmp_path):
     (root / MANIFEST).write_text(json.dumps({**manifest, "meta": 3}))
     with pytest.raises(FormatError, match="must be JSON objects"):
         SceneStore(root)
+    (root / MANIFEST).write_text(json.dumps({**manifest, "expected": 5}))
+    with pytest.raises(FormatError, match="'expected' must be a list"):
+        SceneStore(root)
 
 
 def test_damaged_scene_files_are_data_errors(tmp_path):

@@ -144,6 +144,9 @@ def _read_manifest(root: Path) -> dict[str, Any]:
     scenes = manifest["scenes"]
     if not isinstance(scenes, dict) or not isinstance(manifest["meta"], dict):
         raise FormatError("'scenes' and 'meta' must be JSON objects", root / MANIFEST)
+    expected = manifest.get("expected", [])
+    if not isinstance(expected, list) or not all(isinstance(e, str) for e in expected):
+        raise FormatError("'expected' must be a list of scene ids", root / MANIFEST)
     for sid, entry in scenes.items():
         if not isinstance(entry, dict) or entry.get("file") != f"{SCENES}/{sid}.npz":
             raise FormatError(
