@@ -27,6 +27,8 @@ def sha256(path: Path) -> str:
 def load_benchmark(name: str) -> ModuleType:
     """The module ``benchmarks/<name>.py``, whose file writers and case runners tests share."""
     qualname = f"benchmarks.{name}"
+    if str(ROOT / "benchmarks") not in sys.path:  # a benchmark imports its sibling modules
+        sys.path.append(str(ROOT / "benchmarks"))
     if qualname not in sys.modules:
         spec = importlib.util.spec_from_file_location(qualname, ROOT / "benchmarks" / f"{name}.py")
         module = importlib.util.module_from_spec(spec)
