@@ -25,6 +25,8 @@ DEPTH_RANGE_M = (0.1, 10.0)
 INTEGER_DEPTH_SCALE = 0.001
 """Metres per unit of integer depth when no scale is given (millimetres)."""
 NPY_MAGIC = b"\x93NUMPY"
+MAX_PIXELS = 2**26
+"""Images of more pixels (64 Mpx; Jacquard's are 1 Mpx) are refused before they are decoded."""
 
 Source = str | Path | bytes
 """A file path, or the bytes of a file (then ``name`` says what to call it in errors)."""
@@ -42,10 +44,14 @@ def _open(source: Source, name: str | Path | None = None) -> Image.Image:
         raise ImageError("file not found", where)
     try:
         image = Image.open(io.BytesIO(source) if isinstance(source, bytes) else source)
+        if image.width * image.height > MAX_PIXELS:
+            raise ImageError(
+                f"{image.width}x{image.height} pixels is more than {MAX_PIXELS}", where
+            )
         image.load()
     except UnidentifiedImageError as e:
         raise ImageError("cannot read image: unknown or corrupt image format", where) from e
-    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as e:
+    except (OSError, ValueError, SyntaxError, EOFError, Image.DecompressionBombError) as e:
         raise ImageError(f"cannot read image: {e}", where) from e
     return image
 
