@@ -19,12 +19,21 @@ from ecnn.experts.registry import DEFAULT_WEIGHTS, resolve_weights
 EXPERTS = ("ggcnn", "ggcnn-rgb", "gqcnn", "grconvnet")
 
 
+def source_text(source: dict[str, Any]) -> str:
+    """One line naming a card's source domain."""
+    text = (
+        f"{source.get('sensor', '?')} depth, {source.get('appearance', '?')} appearance, "
+        f"{source.get('label', '?')} labels, {source.get('objects', '?')}"
+    )
+    return text + (", from the published Cornell weights" if source.get("init") else "")
+
+
 def card_figures(name: str, tag: str) -> dict[str, Any]:
     """Source, validation and calibration figures of one bundled expert's card."""
     card = resolve_weights(name, tag).card
     cal = card.get("calibration") or {}
     return {
-        "source": card.get("source", card.get("data", {}).get("path")),
+        "source": card.get("source", {}),
         "label": card.get("data", {}).get("label"),
         "epochs": card.get("epochs"),
         "validation": card.get("validation"),
@@ -84,7 +93,7 @@ def main() -> None:
         trials = f"{r['trials']['success']}/{r['trials']['trials']}" if dep else ""
         cal = f"{c['ece_before']:.3f} → {c['ece_after']:.3f}"
         source = f"{c['balanced_accuracy_after']:.3f} | {c['auc']:.3f}"
-        print(f"| {n} | {r['source']} | {cal} | {source} | {test} | {trials} |")
+        print(f"| {n} | {source_text(r['source'])} | {cal} | {source} | {test} | {trials} |")
 
 
 if __name__ == "__main__":

@@ -291,7 +291,7 @@ def load_ensembles(paths: Sequence[str | Path]) -> list[Ensemble]:
 
 FORMAT = "ecnn-ensemble"
 VERSION = 1
-BUNDLED = WEIGHTS_DIR / "ensemble-sim-v1"
+BUNDLED = WEIGHTS_DIR / "ensemble-sim-v2"
 """The bundled ensemble: one file per combiner, gates trained by a full ``ecnn demo`` run."""
 
 
