@@ -78,7 +78,6 @@ def test_cli_uses_the_bundled_ensemble(capsys):
     assert doc["trials_per_policy"] == 1 and len(doc["trials"]) == 10
     assert all(set(p) >= {"success", "trials", "invalid"} for p in doc["policies"].values())
     assert doc["objects"][0]["object"] == "cube"
-    # the bundled ensemble's cards record per-expert validation accuracy only once regenerated
     assert doc["best_expert"] in doc["policies"]
     assert "mcnemar_vs_best_expert" in doc["policies"]["grasp-image"]
 
@@ -93,8 +92,8 @@ def test_trial_objects_a_model_trained_on_are_refused(capsys):
     assert "random:600" in err and "gate" in err and "--allow-overlap" in err
     assert main([*args, "--policies", "gqcnn,constant", "--allow-overlap"]) == 0
     out = capsys.readouterr().out
-    assert "| constant†‡ |" in out and "‡ overlap allowed" in out
-    assert "| gqcnn† |" in out  # its card omits the objects of its --init pre-training
+    assert "| constant‡ |" in out and "‡ overlap allowed" in out  # complete provenance: no †
+    assert "| gqcnn |" in out  # its card records every object it saw
 
 
 def _trials(outcomes, obj="cube"):

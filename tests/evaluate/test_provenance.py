@@ -16,6 +16,7 @@ from ecnn.evaluate.provenance import (
     row_flags,
 )
 from ecnn.experts import create
+from ecnn.experts.registry import DEFAULT_WEIGHTS
 
 
 def test_inherit_merges_the_init_objects():
@@ -31,7 +32,7 @@ def test_inherit_merges_the_init_objects():
     # an init whose card records no objects (imported weights) leaves provenance incomplete
     _, prov = inherit({"train": ["random:000"], "validation": []}, {"origin": "Cornell"})
     assert not prov["complete"]
-    # today's gqcnn-sim-v1 card: an --init, own objects only, no provenance record
+    # a card made before provenance was recorded: an --init, own objects only
     assert not card_complete({"object_ids": ids, "init": {"path": "runs/gq.safetensors"}})
     assert not card_complete({})
 
@@ -39,7 +40,7 @@ def test_inherit_merges_the_init_objects():
 def test_expert_and_gate_provenance():
     untrained = expert_provenance(create("ggcnn"))
     assert untrained.complete and not untrained.objects
-    bundled = expert_provenance(create("ggcnn", weights="sim-v1"))
+    bundled = expert_provenance(create("ggcnn", weights=DEFAULT_WEIGHTS))
     assert bundled.complete and "random:000" in bundled.objects
     gate = gate_provenance({"combiner": {"kind": "constant"}}, "c.safetensors")
     assert not gate.complete and "no gate-train objects" in gate.note
@@ -51,7 +52,7 @@ def test_expert_and_gate_provenance():
 
 
 def test_overlap_is_refused_naming_objects_and_model_unless_allowed():
-    experts = [create("ggcnn", weights="sim-v1")]
+    experts = [create("ggcnn", weights=DEFAULT_WEIGHTS)]
     gates = {
         "constant": gate_provenance(
             {"combiner": {"kind": "constant"}, "training": {"objects": {"train": ["random:600"]}}},

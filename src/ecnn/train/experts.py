@@ -257,7 +257,8 @@ class Trainer:
             batches,
             desc=f"epoch {epoch + 1}",
             unit="batch",
-            disable=True if self.rank else None,
+            disable=bool(self.rank),  # also in a background log: make weights shows progress
+            mininterval=5.0,
             leave=False,
         )
         for positions in bar:
