@@ -75,17 +75,10 @@ class GraspImageGate(_CNNGate):
     kind = "grasp-image"
     input_kind = "crops"
 
-    def __init__(
-        self,
-        n_experts: int,
-        size: int = 64,
-        width: int = 16,
-        dropout: float = 0.2,
-        mix: str = "linear",
-    ):
+    def __init__(self, n_experts: int, size: int = 64, **options: Any):
         if not 64 <= size <= 128:
             raise ValueError(f"grasp-image gate crop size must be 64-128, got {size}")
-        super().__init__(n_experts, size, width, dropout, mix)
+        super().__init__(n_experts, size, **options)
 
     def logits(self, x: torch.Tensor | None, n: int) -> torch.Tensor:
         if x is None or x.ndim != 4 or x.shape[0] != n:
