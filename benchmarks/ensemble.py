@@ -1,6 +1,6 @@
 """Ensemble speed and cache speed-up at full size; prints one JSON document.
 
-Run: ``.venv/bin/python benchmarks/ensemble.py [--quick] [--weights TAG]``
+Run: ``.venv/bin/python benchmarks/ensemble.py [--quick] [--weights TAG] [--repeats 5]``
 (``ecnn bench --json`` runs the ``--quick`` size). See :mod:`ecnn.bench` for what is measured.
 """
 
@@ -17,8 +17,10 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the size `ecnn bench` runs")
     parser.add_argument("--weights", default=None, help="expert weights tag (default random)")
+    parser.add_argument("--repeats", type=int, default=5, help="latency runs in this process")
     args = parser.parse_args()
-    json.dump(run(quick=args.quick, weights=args.weights), sys.stdout, indent=1)
+    doc = run(quick=args.quick, weights=args.weights, repeats=args.repeats)
+    json.dump(doc, sys.stdout, indent=1)
     sys.stdout.write("\n")
     return 0
 

@@ -1,16 +1,21 @@
-"""The ensemble: combination, parallel scoring, one forward pass per image, save/load."""
+"""The ensemble: combination, parallel scoring (gate beside the experts, shared depth filling,
+concurrent callers), one forward pass per image, save/load."""
 
 from __future__ import annotations
+
+import dataclasses
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
 import torch
 
 from ecnn.ensemble import Ensemble
-from ecnn.errors import ConfigError, WeightsError
-from ecnn.experts import create
+from ecnn.errors import ConfigError, ImageError, WeightsError
+from ecnn.experts import adapters, create
 from ecnn.gating import create as create_gate
 from ecnn.gating.calibration import PlattCalibration, Stacking
+from ecnn.gating.inputs import gate_input
 
 from conftest import make_scene
 
@@ -105,3 +110,59 @@ def test_chunked_classifier_equals_one_pass(experts):
     a = par.score(big, big.grasps)
     b = Ensemble(experts, create_gate("average", 2), workers=1).score(big, big.grasps)
     assert np.allclose(a.experts, b.experts) and np.allclose(a.quality, b.quality)
+
+
+def test_gate_weights_computed_beside_the_experts_equal_one_pass(experts):
+    big = make_scene(size=96, n_grasps=150)
+    torch.manual_seed(4)
+    gate = create_gate("grasp-image", 2)
+    torch.nn.init.normal_(gate.head[1].weight)
+    proposer = create("ggcnn")  # a quality map with peaks, so there are proposals to weigh
+    torch.nn.init.normal_(proposer.module.pos_output.weight, std=0.5)
+    torch.nn.init.constant_(proposer.module.pos_output.bias, 0.5)
+    ens = Ensemble([proposer, experts[1]], gate, workers=2)
+    assert sum(unit[0] == 2 for unit in ens._jobs(150)) > 1  # the gate's crops are chunked
+    out = ens.score(big, big.grasps)
+    with torch.inference_mode():
+        direct = gate.eval()(gate_input(gate, big, big.grasps), 150).double().numpy()
+    assert np.allclose(out.weights, direct)
+    assert np.allclose(out.quality, (direct * out.experts).sum(axis=1))
+    grasps, ranked = ens.propose(big, big.grasps[:20], k=3)
+    with torch.inference_mode():
+        direct = gate(gate_input(gate, big, grasps), len(grasps)).double().numpy()
+    assert len(grasps) > 20 and np.allclose(ranked.weights, direct)
+    ens.close()
+
+
+def test_depth_holes_are_filled_once_for_all_members(experts, monkeypatch):
+    holey = make_scene(size=96, n_grasps=12)
+    depth = holey.depth.copy()
+    depth[::7, ::5] = 0.0
+    depth[40:44, :] = np.nan
+    holey = holey.replace(depth=depth)
+    alone = np.stack([e.score(holey, holey.grasps) for e in experts], axis=1)
+    calls = []
+    real = adapters.fill_holes
+    monkeypatch.setattr(adapters, "fill_holes", lambda *a: calls.append(1) or real(*a))
+    ens = Ensemble(experts, create_gate("grasp-image", 2))
+    out = ens.score(holey, holey.grasps)
+    assert len(calls) == 1  # not once per expert and once more for the gate
+    assert np.allclose(out.experts, alone)
+    assert np.isnan(holey.depth).any()  # the caller's observation is left as it was
+    strict = create("ggcnn")
+    strict.input_adapter = dataclasses.replace(strict.input_adapter, invalid_depth="raise")
+    with pytest.raises(ImageError, match="NaN"):
+        Ensemble([strict, experts[1]], create_gate("average", 2)).score(holey, holey.grasps)
+
+
+def test_concurrent_callers_get_their_own_results(experts):
+    scenes = [make_scene(f"s{i}", seed=i, size=96, n_grasps=40) for i in range(6)]
+    gate = create_gate("image", 2)
+    torch.nn.init.normal_(gate.head[1].weight)
+    ens = Ensemble(experts, gate, workers=2)
+    want = [ens.score(s, s.grasps) for s in scenes]
+    with ThreadPoolExecutor(6) as callers:
+        got = list(callers.map(lambda s: ens.score(s, s.grasps), scenes * 2))
+    for w, g in zip(want * 2, got, strict=True):
+        assert np.array_equal(w.quality, g.quality) and np.array_equal(w.weights, g.weights)
+    ens.close()

@@ -1,10 +1,20 @@
 """Ensemble speed: experts alone against the full ensemble, and gate training from the cache.
 
-For one image and 1, 100 and 1000 candidates: each expert alone (all cores), the ensemble with
-each gate, ``ensemble_over_slowest`` (ensemble time / slowest expert's) and
-``critical_path_ratio`` = ensemble time / max(slowest expert, sum of expert CPU time / cores),
-the least an ensemble could take on this many cores. Then one gate-training epoch read from the
-expert-output cache against the same epoch recomputing the experts (``cache_speedup``). Used by
+One latency run times, for one image and 1, 100 and 1000 candidates, each expert alone (on all
+cores, and on one thread: its work) and the ensemble with each gate, in turns, so that a change
+in machine load touches all of them alike. Its figures:
+
+- ``ensemble_over_slowest``: ensemble time / the slowest expert's;
+- ``critical_path_ratio``: ensemble time / max(slowest expert, sum of the experts' CPU time /
+  cores), the issue's bound;
+- ``work_bound_ratio``, stricter: ensemble time / max(slowest generative expert at its faster
+  setting, sum of the experts' one-thread CPU time / cores). It leaves out the CPU time torch's
+  intra-op threads spend waiting, and lets a classifier's candidates be split over the cores
+  as the ensemble does.
+
+``run`` repeats the latency run in one process and reports each figure's median and each
+ratio's range over the runs; then one gate-training epoch read from the expert-output cache
+against the same epoch recomputing the experts (``cache_speedup``). Used by
 ``benchmarks/ensemble.py`` and ``ecnn bench``.
 """
 
@@ -15,6 +25,7 @@ import statistics
 import tempfile
 import time
 from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +36,8 @@ from ecnn.cache import ExpertCache
 from ecnn.data.sample import Sample
 from ecnn.data.store import SceneStore, SceneWriter
 from ecnn.ensemble import Ensemble
-from ecnn.experts import Expert, create
+from ecnn.errors import ConfigError
+from ecnn.experts import Expert, GenerativeExpert, create
 from ecnn.gating import GATES
 from ecnn.gating import create as create_gate
 from ecnn.grasp import GraspBatch
@@ -56,57 +68,112 @@ def candidates(n: int, size: int = 300, seed: int = 0) -> GraspBatch:
 
 def timing_ms(fn: Callable[[], object], repeats: int, warmup: int = 1) -> dict[str, float]:
     """Median and minimum wall time (ms) and median process CPU time (ms) of ``fn``."""
-    for _ in range(warmup):
-        fn()
-    wall, cpu = [], []
-    for _ in range(repeats):
-        c, t = time.process_time(), time.perf_counter()
-        fn()
-        wall.append(time.perf_counter() - t)
-        cpu.append(time.process_time() - c)
+    return interleaved_ms({"fn": (torch.get_num_threads(), fn)}, repeats, warmup)["fn"]
+
+
+def interleaved_ms(
+    fns: dict[Any, tuple[int, Callable[[], object]]], repeats: int, warmup: int = 1
+) -> dict[Any, dict[str, float]]:
+    """:func:`timing_ms` of each ``(torch threads, fn)``, the functions called in turns."""
+    wall: dict[Any, list[float]] = {key: [] for key in fns}
+    cpu: dict[Any, list[float]] = {key: [] for key in fns}
+    for i in range(warmup + repeats):
+        for key, (threads, fn) in fns.items():
+            torch.set_num_threads(threads)
+            c, t = time.process_time(), time.perf_counter()
+            fn()
+            if i >= warmup:
+                wall[key].append(time.perf_counter() - t)
+                cpu[key].append(time.process_time() - c)
     return {
-        "median": round(1000 * statistics.median(wall), 2),
-        "min": round(1000 * min(wall), 2),
-        "cpu": round(1000 * statistics.median(cpu), 2),
+        key: {
+            "median": round(1000 * statistics.median(wall[key]), 2),
+            "min": round(1000 * min(wall[key]), 2),
+            "cpu": round(1000 * statistics.median(cpu[key]), 2),
+        }
+        for key in fns
     }
 
 
-def _experts(names: Sequence[str], weights: str | None) -> list[Expert]:
-    return [create(n, weights=weights) for n in names]
+def ensembles(experts: list[Expert], cores: int) -> dict[str, Ensemble]:
+    """One ensemble per gate kind over the same experts (untrained gates)."""
+    return {kind: Ensemble(experts, create_gate(kind, len(experts)), cores=cores) for kind in GATES}
 
 
 def latency(
-    experts: list[Expert], sizes: Sequence[int], repeats: int, cores: int
+    teams: dict[str, Ensemble], sizes: Sequence[int], repeats: int, cores: int, warmup: int = 1
 ) -> dict[str, Any]:
-    """Per candidate count: experts alone, the ensemble with each gate, and the two ratios."""
+    """One latency run: per candidate count, the experts alone, the ensemble with each gate
+    (``teams``: gate kind -> ensemble over the same experts) and the ratios."""
+    experts = next(iter(teams.values())).experts
     obs = scene()
-    out: dict[str, Any] = {}
-    gates = {kind: create_gate(kind, len(experts)) for kind in GATES}
+    out: dict[str, Any] = {"load_average_before": os.getloadavg()}
     for n in sizes:
         g = candidates(n)
-        reps = max(1, repeats if n <= 100 else repeats // 3)
-        torch.set_num_threads(cores)
-        alone = {e.name: timing_ms(lambda e=e, g=g: e.score(obs, g), reps) for e in experts}
+        fns: dict[Any, tuple[int, Callable[[], object]]] = {}
+        for e in experts:
+            fns["alone", e.name] = (cores, partial(e.score, obs, g))
+            fns["one-thread", e.name] = (1, partial(e.score, obs, g))
+        for kind, ens in teams.items():
+            fns["ensemble", kind] = (cores, partial(ens.score, obs, g))
+        t = interleaved_ms(fns, max(1, repeats if n <= 100 else repeats // 3), warmup)
+        alone = {e.name: t["alone", e.name] for e in experts}
+        work = {e.name: t["one-thread", e.name] for e in experts}
         slowest = max(v["median"] for v in alone.values())
         bound = max(slowest, sum(v["cpu"] for v in alone.values()) / cores)
+        whole = [
+            min(alone[e.name]["median"], work[e.name]["median"])
+            for e in experts
+            if isinstance(e, GenerativeExpert)
+        ]
+        strict = max([*whole, sum(v["cpu"] for v in work.values()) / cores])
         row: dict[str, Any] = {
             "experts_ms": alone,
+            "experts_one_thread_ms": work,
             "slowest_expert_ms": slowest,
             "critical_path_ms": round(bound, 2),
+            "work_bound_ms": round(strict, 2),
             "ensemble": {},
         }
-        for kind, gate in gates.items():
-            ens = Ensemble(experts, gate, cores=cores)
-            t = timing_ms(lambda ens=ens, g=g: ens.score(obs, g), reps)
-            ens.close()
+        for kind in teams:
+            ms = t["ensemble", kind]
             row["ensemble"][kind] = {
-                "ms": t,
-                "ensemble_over_slowest": round(t["median"] / slowest, 3),
-                "critical_path_ratio": round(t["median"] / bound, 3),
+                "ms": ms,
+                "ensemble_over_slowest": round(ms["median"] / slowest, 3),
+                "critical_path_ratio": round(ms["median"] / bound, 3),
+                "work_bound_ratio": round(ms["median"] / strict, 3),
             }
         out[str(n)] = row
     torch.set_num_threads(cores)
+    out["load_average_after"] = os.getloadavg()
     return out
+
+
+RATIOS = ("critical_path_ratio", "work_bound_ratio")
+
+
+def summary(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Per candidate count, every figure of the latency runs as its median over them; each
+    gate's ratios also get their ``_range`` (min, max) and ``_runs`` (the values)."""
+    out = {n: _median(rows) for n, rows in _rows(runs).items()}
+    for n, rows in _rows(runs).items():
+        for kind, entry in out[n]["ensemble"].items():
+            for ratio in RATIOS:
+                values = [r["ensemble"][kind][ratio] for r in rows]
+                entry[f"{ratio}_range"] = [min(values), max(values)]
+                entry[f"{ratio}_runs"] = values
+    return out
+
+
+def _rows(runs: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    return {n: [r[n] for r in runs] for n in runs[0] if not n.startswith("load_average")}
+
+
+def _median(docs: list[Any]) -> Any:
+    """The element-wise median of equally shaped JSON documents."""
+    if isinstance(docs[0], dict):
+        return {k: _median([d[k] for d in docs]) for k in docs[0]}
+    return round(statistics.median(docs), 3)
 
 
 def cache_speedup(experts: list[Expert], scenes: int, grasps: int, seed: int = 0) -> dict[str, Any]:
@@ -176,22 +243,36 @@ def run(
     names: Sequence[str] = EXPERTS,
     weights: str | None = None,
     cores: int | None = None,
+    repeats: int = 5,
 ) -> dict[str, Any]:
-    """The whole benchmark; ``quick`` is the size ``ecnn bench`` runs (under a minute here)."""
+    """The whole benchmark: ``repeats`` latency runs in this process, then the cache speed-up;
+    ``quick`` is the size ``ecnn bench`` runs (about two minutes here)."""
+    if repeats < 1:
+        raise ConfigError(f"--repeats must be at least 1, got {repeats}")
     cores = cores or len(os.sched_getaffinity(0))
-    experts = _experts(names, weights)
+    experts = [create(n, weights=weights) for n in names]
+    teams = ensembles(experts, cores)
     t0 = time.perf_counter()
-    lat = latency(experts, (1, 100, 1000), 3 if quick else 10, cores)
+    load_before = os.getloadavg()
+    samples = 3 if quick else 10
+    try:
+        runs = [latency(teams, (1, 100, 1000), samples, cores, int(r == 0)) for r in range(repeats)]
+    finally:
+        for ens in teams.values():
+            ens.close()
+    lat = summary(runs)
     grasp_image = [lat[n]["ensemble"]["grasp-image"]["ms"]["median"] for n in ("1", "1000")]
     cache = cache_speedup(experts, 4 if quick else 16, 16 if quick else 64)
     result = {
         "cores": cores,
         "torch": torch.__version__,
         "quick": quick,
-        "load_average_before": os.getloadavg(),
+        "repeats": repeats,
+        "load_average_before": load_before,
         "experts": [e.name for e in experts],
         "weights": [e.weights.tag if e.weights else "random-init" for e in experts],
         "latency": lat,
+        "latency_runs": runs,
         "latency_growth_1_to_1000": round(grasp_image[1] / grasp_image[0], 2),
         "cache": cache,
         "targets": {

@@ -1,9 +1,13 @@
 """The ensemble: experts scored side by side, combined as ``y = sum_i g_i(x) * y_i(x)``.
 
-Experts run concurrently in a thread pool of ``workers`` threads (default: one per expert, at
-most one per core), and torch's intra-op threads are divided among them, so the ensemble costs
-little more than its slowest expert instead of oversubscribing the cores. A generative expert
-computes its maps once per image, however many candidates are scored and proposed.
+One call is cut into work units: a generative expert's maps (computed once per image, however
+many candidates are scored and proposed), chunks of a classifier's candidates, and the gate's
+weights, which need the input but not the experts' opinions and so overlap with them. The units
+run in a pool of ``workers`` threads (default: one per core, at most one per expert), each with
+``cores // workers`` torch intra-op threads, longest expected unit first: each unit's cost is
+learned from the previous calls. Depth holes are filled once for all members, not by each.
+:meth:`Ensemble.score` and :meth:`Ensemble.propose` are safe to call from several threads at
+once; the calls share the pool.
 """
 
 from __future__ import annotations
@@ -12,7 +16,6 @@ import hashlib
 import itertools
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,7 +26,8 @@ import torch
 
 from ecnn.data.sample import Sample
 from ecnn.errors import ConfigError, FormatError, WeightsError
-from ecnn.experts.base import Expert, GenerativeExpert, torch_threads
+from ecnn.experts.adapters import fill_invalid_depth
+from ecnn.experts.base import Expert, GenerativeExpert
 from ecnn.experts.registry import WEIGHTS_DIR, bundled_weights, create, load_state
 from ecnn.fileio import atomic_path, read_json, write_json
 from ecnn.gating import Gate, combine
@@ -31,11 +35,7 @@ from ecnn.gating import create as create_gate
 from ecnn.gating.calibration import PlattCalibration, Stacking
 from ecnn.gating.inputs import gate_input
 from ecnn.grasp import GraspBatch
-
-CHUNK_MIN = 64
-"""A classifier's candidates are split across workers only in chunks of at least this many."""
-LONG_FIRST = 100
-"""From this many candidates on, classifier chunks are scheduled before the image experts."""
+from ecnn.parallel import Unit, UnitPool
 
 
 @dataclass
@@ -77,7 +77,11 @@ class Ensemble:
         self.calibration = calibration
         self.cores = cores or len(os.sched_getaffinity(0))
         self.workers = workers or max(1, min(len(self.experts), self.cores))
-        self._pool: ThreadPoolExecutor | None = None
+        self._units = UnitPool(self.workers, max(1, self.cores // self.workers))
+        readers = [e.input_adapter for e in self.experts if e.inputs != "rgb"]
+        self._fill_once = len(readers) > 1 and all(
+            getattr(a, "invalid_depth", None) == "inpaint" for a in readers
+        )
 
     @property
     def names(self) -> list[str]:
@@ -92,31 +96,44 @@ class Ensemble:
             return base
         return "calibrated" if base == "average" else f"calibrated-{base}"
 
+    @property
+    def gate_input(self) -> str:
+        """What the combiner looks at: ``none``, ``image`` or ``crops`` (see :class:`Gate`)."""
+        return self.gate.input_kind if isinstance(self.gate, Gate) else "none"
+
     # --- running the experts -------------------------------------------------------------
-    def _map(self, fn: Callable, items: Sequence) -> list:
-        if self.workers == 1:
-            return [fn(x) for x in items]
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(self.workers, thread_name_prefix="ecnn-expert")
-        return list(self._pool.map(fn, items))
+    def _jobs(self, n: int, gate: bool = True) -> list[Unit]:
+        """The first pass's units for ``n`` candidates, longest expected first: (expert index,
+        or the expert count for the gate; candidate slice, or None for the whole image).
 
-    def _jobs(self, n: int) -> list[tuple[int, slice | None]]:
-        """Work units of the first pass: (expert index, candidate slice or None for maps).
-
-        A classifier's candidates (GQ-CNN's cost grows with their number) are split into one
-        chunk per worker, so a dominant expert is spread over the cores instead of leaving
-        them idle; with many candidates its chunks go first (longest work first).
+        Generative experts and the image gate work on the whole image; a classifier's and the
+        crop gate's candidates are cut into chunks, so the work spreads evenly over the workers.
         """
-        maps = [(i, None) for i, e in enumerate(self.experts) if isinstance(e, GenerativeExpert)]
-        parts = max(1, min(self.workers, n // CHUNK_MIN))
-        bounds = np.linspace(0, n, parts + 1).astype(int)
-        chunks = [
-            (i, slice(int(lo), int(hi)))
-            for i, e in enumerate(self.experts)
-            if not isinstance(e, GenerativeExpert)
-            for lo, hi in itertools.pairwise(bounds)
-        ]
-        return chunks + maps if n >= LONG_FIRST else maps + chunks
+        whole = [i for i, e in enumerate(self.experts) if isinstance(e, GenerativeExpert)]
+        split = [i for i, e in enumerate(self.experts) if not isinstance(e, GenerativeExpert)]
+        kind = self.gate_input if gate else "none"
+        (whole if kind == "image" else split if kind == "crops" else []).append(len(self.experts))
+        chunks = self._units.chunks(n)
+        return self._units.order(
+            [(i, None) for i in whole] + [(i, p) for i in split for p in chunks]
+        )
+
+    def _weights(self, observation: Sample, grasps: GraspBatch) -> torch.Tensor:
+        """The gate's weights ``(N, n)`` (float64) for the grasps."""
+        self.gate.eval()
+        with torch.inference_mode():
+            return self.gate(gate_input(self.gate, observation, grasps), len(grasps)).double()
+
+    def _shared(self, observation: Sample) -> Sample:
+        """The observation with its depth holes inpainted once for every member that reads
+        depth (when all of them inpaint), instead of once by each."""
+        depth = observation.depth
+        if not self._fill_once or depth.ndim != 2 or depth.size == 0:
+            return observation
+        if np.isfinite(depth).all() and (depth > 0).all():
+            return observation
+        filled = fill_invalid_depth(depth, "inpaint", observation.scene_id)
+        return observation.replace(depth=filled)
 
     def _run(
         self,
@@ -124,51 +141,71 @@ class Ensemble:
         candidates: GraspBatch,
         k: int,
         place: Callable[[GraspBatch], GraspBatch] | None = None,
-    ) -> tuple[GraspBatch, np.ndarray]:
-        """Every expert's quality on ``candidates`` plus ``k`` proposals per generative expert.
+        gate: bool = True,
+    ) -> tuple[GraspBatch, np.ndarray, torch.Tensor | None]:
+        """Every expert's quality on ``candidates`` plus ``k`` proposals per generative expert,
+        and (with ``gate``, for a gate that looks at the input) the gate's weights on them.
 
         First pass, all at once: generative experts compute their maps, propose and read out
-        the candidates; the others score chunks of the candidates. Second pass: the proposals.
+        the candidates; classifiers and the gate work on chunks of the candidates. Second pass:
+        the proposals.
         """
+        obs = self._shared(observation)
+        n = len(self.experts)
 
-        def first(job: tuple[int, slice | None]) -> tuple[object, GraspBatch, np.ndarray]:
-            e = self.experts[job[0]]
-            if job[1] is None:
-                m = e.maps(observation)
-                props = e.propose(observation, k, m) if k > 0 else GraspBatch.empty()
-                return m, props, e.read_out(m, candidates)
-            return None, GraspBatch.empty(), e.score(observation, candidates[job[1]])
+        def first(job: Unit) -> tuple[object, GraspBatch, Any]:
+            i, part = job
+            grasps = candidates if part is None else candidates[part]
+            if i == n:
+                return None, GraspBatch.empty(), self._weights(obs, grasps)
+            e = self.experts[i]
+            if part is None:
+                m = e.maps(obs)
+                props = e.propose(obs, k, m) if k > 0 else GraspBatch.empty()
+                return m, props, e.read_out(m, grasps)
+            return None, GraspBatch.empty(), e.score(obs, grasps)
 
-        def second(job: tuple[Expert, object]) -> np.ndarray:
-            e, m = job
-            return e.read_out(m, proposals) if m is not None else e.score(observation, proposals)
+        def second(i: int) -> Any:
+            if i == n:
+                return self._weights(obs, proposals)
+            e, m = self.experts[i], maps[i]
+            return e.read_out(m, proposals) if m is not None else e.score(obs, proposals)
 
-        jobs = self._jobs(len(candidates))
-        with torch_threads(max(1, self.cores // self.workers)):
-            results = self._map(first, jobs)
-            maps: list[object] = [None] * len(self.experts)
-            parts: list[list[np.ndarray]] = [[] for _ in self.experts]
-            for (i, part), (m, _, q_part) in zip(jobs, results, strict=True):
-                maps[i] = m if part is None else maps[i]
-                parts[i].append(q_part)
-            proposals = GraspBatch.concat([r[1] for r in results])
-            if place is not None:
-                proposals = place(proposals)
-            q = np.stack([np.concatenate(p) for p in parts], axis=1)
-            if len(proposals):
-                pending = list(zip(self.experts, maps, strict=True))
-                q = np.concatenate([q, np.stack(self._map(second, pending), axis=1)])
-        return GraspBatch.concat([candidates, proposals]), q
+        jobs = self._jobs(len(candidates), gate)
+        results = self._units.run(first, jobs)
+        maps: list[Any] = [None] * n
+        pieces: list[list[tuple[int, Any]]] = [[] for _ in range(n + 1)]
+        props: list[GraspBatch] = [GraspBatch.empty()] * n
+        for (i, part), (m, p, out) in zip(jobs, results, strict=True):
+            pieces[i].append((0 if part is None else part.start, out))
+            if part is None and i < n:
+                maps[i], props[i] = m, p
+        ordered = [[out for _, out in sorted(p, key=lambda x: x[0])] for p in pieces]
+        q = np.stack([np.concatenate(p) for p in ordered[:n]], axis=1)
+        w = torch.cat(ordered[n]) if ordered[n] else None
+        proposals = GraspBatch.concat(props)
+        if place is not None:
+            proposals = place(proposals)
+        if len(proposals):
+            more = self._units.map(second, range(n + (w is not None)))
+            q = np.concatenate([q, np.stack(more[:n], axis=1)])
+            w = None if w is None else torch.cat([w, more[n]])
+        return GraspBatch.concat([candidates, proposals]), q, w
 
     def expert_qualities(self, observation: Sample, grasps: GraspBatch) -> np.ndarray:
         """Every expert's quality ``(N, n)`` on the grasps, experts running concurrently."""
-        return self._run(observation, grasps, 0)[1]
+        return self._run(observation, grasps, 0, gate=False)[1]
 
     # --- combining -----------------------------------------------------------------------
     def combine(
-        self, observation: Sample, grasps: GraspBatch, qualities: np.ndarray
+        self,
+        observation: Sample,
+        grasps: GraspBatch,
+        qualities: np.ndarray,
+        weights: torch.Tensor | None = None,
     ) -> EnsembleScore:
-        """Combine given expert qualities ``(N, n)`` (e.g. read from the cache)."""
+        """Combine given expert qualities ``(N, n)`` (e.g. read from the cache); ``weights``
+        are the gate's on these grasps when already computed."""
         q = np.asarray(qualities, dtype=np.float64)
         if q.shape != (len(grasps), len(self.experts)):
             raise ConfigError(
@@ -177,15 +214,15 @@ class Ensemble:
         seen = self.calibration(q) if self.calibration is not None else q
         if isinstance(self.gate, Stacking):
             return EnsembleScore(self.gate(seen), q, None)
-        self.gate.eval()
+        w = self._weights(observation, grasps) if weights is None else weights
         with torch.inference_mode():
-            w = self.gate(gate_input(self.gate, observation, grasps), len(grasps))
-            y = combine(w.double(), torch.from_numpy(seen))
-        return EnsembleScore(y.numpy(), q, w.double().numpy())
+            y = combine(w, torch.from_numpy(seen))
+        return EnsembleScore(y.numpy(), q, w.numpy())
 
     def score(self, observation: Sample, grasps: GraspBatch) -> EnsembleScore:
         """Combined quality of each grasp, with each expert's quality and the weights."""
-        return self.combine(observation, grasps, self.expert_qualities(observation, grasps))
+        grasps, q, w = self._run(observation, grasps, 0)
+        return self.combine(observation, grasps, q, w)
 
     def propose(
         self,
@@ -199,8 +236,8 @@ class Ensemble:
         ``place`` (e.g. :func:`ecnn.sim.sampler.place_grasps`) sets the proposals' gripper depth
         before they are scored. The returned grasps carry the ensemble quality.
         """
-        grasps, q = self._run(observation, candidates, k, place)
-        result = self.combine(observation, grasps, q)
+        grasps, q, w = self._run(observation, candidates, k, place)
+        result = self.combine(observation, grasps, q, w)
         order = np.argsort(-result.quality, kind="stable")
         weights = None if result.weights is None else result.weights[order]
         ranked = EnsembleScore(result.quality[order], result.experts[order], weights)
@@ -208,9 +245,7 @@ class Ensemble:
 
     def close(self) -> None:
         """Stop the worker threads."""
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        self._units.close()
 
     # --- saving and loading --------------------------------------------------------------
     def card(self) -> dict[str, Any]:
