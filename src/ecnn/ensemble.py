@@ -79,7 +79,7 @@ class Ensemble:
         self.workers = workers or max(1, min(len(self.experts), self.cores))
         self._units = UnitPool(self.workers, max(1, self.cores // self.workers))
         readers = [e.input_adapter for e in self.experts if e.inputs != "rgb"]
-        self._fill_once = len(readers) > 1 and all(
+        self._fill_once = bool(readers) and all(
             getattr(a, "invalid_depth", None) == "inpaint" for a in readers
         )
 
@@ -111,8 +111,10 @@ class Ensemble:
         """
         whole = [i for i, e in enumerate(self.experts) if isinstance(e, GenerativeExpert)]
         split = [i for i, e in enumerate(self.experts) if not isinstance(e, GenerativeExpert)]
-        kind = self.gate_input if gate else "none"
-        (whole if kind == "image" else split if kind == "crops" else []).append(len(self.experts))
+        if gate and self.gate_input == "image":
+            whole.append(len(self.experts))
+        elif gate and self.gate_input == "crops":
+            split.append(len(self.experts))
         chunks = self._units.chunks(n)
         return self._units.order(
             [(i, None) for i in whole] + [(i, p) for i in split for p in chunks]
