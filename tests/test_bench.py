@@ -41,7 +41,7 @@ def test_latency_ratios_follow_their_definitions(runs):
             assert row["critical_path_ms"] == pytest.approx(bound, abs=0.01)
             one = row["experts_one_thread_ms"]
             ggcnn = min(row["experts_ms"]["ggcnn"]["median"], one["ggcnn"]["median"])
-            strict = max(ggcnn, (one["ggcnn"]["cpu"] + one["gqcnn"]["cpu"]) / 2)
+            strict = max(ggcnn, (one["ggcnn"]["median"] + one["gqcnn"]["median"]) / 2)
             assert row["work_bound_ms"] == pytest.approx(strict, abs=0.01)
             for kind in KINDS:
                 e = row["ensemble"][kind]

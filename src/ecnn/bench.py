@@ -8,9 +8,9 @@ in machine load touches all of them alike. Its figures:
 - ``critical_path_ratio``: ensemble time / max(slowest expert, sum of the experts' CPU time /
   cores), the issue's bound;
 - ``work_bound_ratio``, stricter: ensemble time / max(slowest generative expert at its faster
-  setting, sum of the experts' one-thread CPU time / cores). It leaves out the CPU time torch's
-  intra-op threads spend waiting, and lets a classifier's candidates be split over the cores
-  as the ensemble does.
+  setting, sum of the experts' one-thread times / cores). It leaves out the time torch's
+  intra-op threads spend waiting for each other, and lets a classifier's candidates be split
+  over the cores as the ensemble does.
 
 ``run`` repeats the latency run in one process and reports each figure's median and each
 ratio's range over the runs; then one gate-training epoch read from the expert-output cache
@@ -126,7 +126,7 @@ def latency(
             for e in experts
             if isinstance(e, GenerativeExpert)
         ]
-        strict = max([*whole, sum(v["cpu"] for v in work.values()) / cores])
+        strict = max([*whole, sum(v["median"] for v in work.values()) / cores])
         row: dict[str, Any] = {
             "experts_ms": alone,
             "experts_one_thread_ms": work,
