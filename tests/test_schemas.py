@@ -86,12 +86,14 @@ def test_bench_output_matches_its_schema(monkeypatch, capsys):
     import ecnn.bench
 
     # the real benchmark at the smallest size (GQ-CNN alone, 4 candidates where it asks for up to
-    # 1000, one repeat, 2 cache scenes): the document's shape, not its timings
+    # 1000, one sample, 2 cache scenes): the document's shape, not its timings
     latency, speedup = ecnn.bench.latency, ecnn.bench.cache_speedup
     few = ecnn.bench.candidates
     monkeypatch.setattr(ecnn.bench, "run", functools.partial(ecnn.bench.run, names=("gqcnn",)))
     monkeypatch.setattr(ecnn.bench, "candidates", lambda n, *a, **k: few(min(n, 4), *a, **k))
-    monkeypatch.setattr(ecnn.bench, "latency", lambda e, sizes, _r, c: latency(e, sizes, 1, c))
+    monkeypatch.setattr(
+        ecnn.bench, "latency", lambda e, sizes, _r, c, *a: latency(e, sizes, 1, c, *a)
+    )
     monkeypatch.setattr(ecnn.bench, "cache_speedup", lambda e, _s, _g: speedup(e, 2, 4))
     assert main(["bench", "--json"]) == 0
     assert '"latency"' in capsys.readouterr().out
