@@ -16,6 +16,7 @@ def test_quick_demo_prints_both_tables_and_writes_the_report(tmp_path):
     doc, printed = args.handler(args)
     assert_matches_schema(args, doc)
     assert "Deployment domain" in printed and "Control domain" in printed
+    assert "Gate usage" in printed and "| grasp-image |" in printed
     assert "Panda grasp trials" in printed and "| total |" in printed
     assert re.search(r"\| oracle.? \(calibrated\) \|", printed)
     assert "| McNemar p vs " in printed and "oracle-best-or-fail" in printed

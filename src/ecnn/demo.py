@@ -35,6 +35,7 @@ from ecnn.evaluate.run import (
     gate_provenances,
     gate_records,
     table,
+    usage_table,
 )
 from ecnn.experts import Expert, bundled_weights, create
 from ecnn.experts.registry import DEFAULT_WEIGHTS, resolve_weights
@@ -337,6 +338,8 @@ def summary_text(result: dict[str, Any]) -> str:
     return (
         f"Deployment domain ({result['domain']['description']}), accuracy on test objects "
         f"({interval}):\n\n{table(result['evaluation'])}\n\n"
+        f"Gate usage on the deployment test grasps (mean weight, top-expert share):\n\n"
+        f"{usage_table(result['evaluation'])}\n\n"
         f"Control domain ({result['control']['domain']['description']}):\n\n"
         f"{table(result['control']['evaluation'])}\n\n"
         f"Panda grasp trials, deployment domain (successes / trials):\n\n"
