@@ -22,7 +22,6 @@ from typing import Any
 import numpy as np
 import torch
 import torch.distributed as dist
-import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
@@ -35,37 +34,11 @@ from ecnn.experts.calibration import calibration_report
 from ecnn.sim.analytic import ROBUST_THRESHOLD
 from ecnn.train.checkpoint import load_checkpoint, save_checkpoint
 from ecnn.train.examples import CropExamples, MapExamples, grasp_labels
+from ecnn.train.losses import LOSSES, SPECS, example_losses
 from ecnn.train.scenes import select_scenes
 from ecnn.train.validate import classifier_metrics, map_hits, map_readouts
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class TrainingSpec:
-    """How one registered expert trains: input size, loss, factory options."""
-
-    size: int
-    loss: str
-    options: dict[str, Any] = field(default_factory=dict)
-
-
-SPECS = {
-    "ggcnn": TrainingSpec(300, "map"),
-    "ggcnn-rgb": TrainingSpec(300, "map"),
-    "grconvnet": TrainingSpec(224, "map", {"dropout": 0.1}),
-    "gqcnn": TrainingSpec(96, "cross-entropy"),
-}
-"""Training settings by expert name (the networks and adapters come from the registry).
-
-The generative experts' ``map`` loss is a weighted MSE on the quality map (1 on every labelled
-pixel, success or explicit failure, :data:`~ecnn.train.targets.BACKGROUND_WEIGHT` elsewhere)
-plus the MSE of the angle and width maps where a success is drawn: the quality head stays the
-linear map GG-CNN's read-out expects, while failures and background no longer pull the angle
-and width heads towards 0. ``mse`` and ``smooth-l1`` (GG-CNN's and GR-ConvNet's own losses
-over all four maps) remain available through :data:`LOSSES`.
-"""
-LOSSES = ("map", "mse", "smooth-l1", "cross-entropy")
 
 
 @dataclass
@@ -116,26 +89,6 @@ def _gather(values: list[Any], world: int) -> list[Any]:
     parts: list[list[Any]] = [[] for _ in range(world)]
     dist.all_gather_object(parts, values)
     return [v for part in parts for v in part]
-
-
-def _example_losses(loss: str, outputs: Any, target: torch.Tensor) -> torch.Tensor:
-    """Per-example loss ``(B,)`` (see :data:`SPECS`), or cross-entropy."""
-    if loss == "cross-entropy":
-        return F.cross_entropy(outputs, target, reduction="none")
-    if loss == "map":
-        weight, mask = target[:, 5:6], target[:, 4:5]
-        quality = (weight * (outputs[0] - target[:, 0:1]) ** 2).sum(dim=(1, 2, 3))
-        quality = quality / weight.sum(dim=(1, 2, 3)).clamp_min(1e-6)
-        shape = sum(
-            (mask * (out - target[:, i : i + 1]) ** 2).sum(dim=(1, 2, 3))
-            for i, out in enumerate(outputs[1:4], start=1)
-        )
-        return quality + shape / mask.sum(dim=(1, 2, 3)).clamp_min(1.0)
-    error = F.mse_loss if loss == "mse" else F.smooth_l1_loss
-    return sum(
-        error(out, target[:, i : i + 1], reduction="none").mean(dim=(1, 2, 3))
-        for i, out in enumerate(outputs)
-    )
 
 
 class Trainer:
@@ -264,7 +217,7 @@ class Trainer:
         for positions in bar:
             mine = positions[self.rank :: self.world].tolist()
             outputs, target = self._forward(self.train_set.batch(mine, epoch))
-            total = _example_losses(self.loss, outputs, target).sum()
+            total = example_losses(self.loss, outputs, target).sum()
             self.optimizer.zero_grad(set_to_none=True)
             (total * self.world / len(positions)).backward()
             self.optimizer.step()
