@@ -214,10 +214,11 @@ def cache_speedup(experts: list[Expert], scenes: int, grasps: int, seed: int = 0
             "grasps_per_scene": grasps,
             "cache_build_s": round(build_s, 3),
         }
+        names = [e.name for e in experts]
         for kind in ("constant", "image", "grasp-image"):
             gate = create_gate(kind, len(experts))
             data = collect(cache, experts, list(range(len(ds))), gate)
-            cfg = GateTrainConfig(kind, "", "", "", epochs=1, patience=1)
+            cfg = GateTrainConfig(kind, "", "", "", experts=names, epochs=1, patience=1)
 
             def epoch(
                 opinions: Callable[[], np.ndarray],

@@ -169,6 +169,7 @@ def finetune(
 def run_domain(
     out: Path,
     domain: Domain,
+    experts: list[Expert],
     scenes: tuple[int, int],
     size: DemoSize,
     seed: int,
@@ -194,7 +195,6 @@ def run_domain(
             dense=0,
         )
     step(f"{domain.name}: generate")
-    experts = _experts()
     caches = {name: out / "cache" / name for name in data}
     for name, folder in data.items():
         cache = ExpertCache(caches[name], open_dataset(folder))
@@ -260,9 +260,11 @@ def run_demo(
         t0 = time.perf_counter()
 
     deployment, control = domains(sensor, appearance)
+    experts = _experts()
     main = run_domain(
         out / "deployment",
         deployment,
+        experts,
         (size.gate_scenes, size.test_scenes),
         size,
         seed,
@@ -272,13 +274,12 @@ def run_demo(
         fine_tune=True,
     )
     second = run_domain(
-        out / "control", control, size.control_scenes, size, seed + 2, workers, command, step,
-        fine_tune=False,
+        out / "control", control, experts, size.control_scenes, size, seed + 2, workers, command,
+        step, fine_tune=False,
     )  # fmt: skip
     evaluation = main["evaluation"]
     names = ["calibrated" if calibrate else kind for kind, calibrate in COMBINERS]
     folder = Path(main["ensembles"])
-    experts = _experts()
     loaded = [Ensemble.load(folder / f"{n}.safetensors", experts=experts) for n in names]
     figures = [
         accuracy_bars(evaluation, out / "accuracy.png"),

@@ -4,8 +4,9 @@ import numpy as np
 import torch
 
 from ecnn.evaluate.metrics import accuracy
+from ecnn.evaluate.usage import gate_usage
 from ecnn.gating import create
-from ecnn.train.gates import GateData, GateTrainConfig, _predict, fit_gate, weight_spread
+from ecnn.train.gates import GateData, GateTrainConfig, _predict, fit_gate
 
 
 def split_task(n: int, seed: int) -> tuple[GateData, np.ndarray]:
@@ -37,15 +38,17 @@ def test_grasp_image_gate_learns_the_split():
         assert 0.4 < accuracy(val.q[:, e], val.y) < 0.6
     assert 0.4 < accuracy(val.q.mean(axis=1), val.y) < 0.6
     gate = create("grasp-image", 2)
-    config = GateTrainConfig("grasp-image", "", "", "", epochs=6, lr=3e-3, batch_size=64)
+    config = GateTrainConfig(
+        "grasp-image", "", "", "", experts=["a", "b"], epochs=6, lr=3e-3, batch_size=64
+    )
     history = fit_gate(gate, train, val, config)
     predicted, w = _predict(gate, val)
     assert accuracy(predicted, val.y) >= 0.95
     assert history[-1]["val_loss"] < history[0]["val_loss"]
     # the gate routes each kind of crop to its own expert
     assert w[kind == 0, 0].mean() > 0.8 and w[kind == 1, 1].mean() > 0.8
-    spread = weight_spread(w)
-    assert all(0.35 < s < 0.65 for s in spread["top_share"])
+    spread = gate_usage([w], ["a", "b"])
+    assert all(0.35 < s < 0.65 for s in spread["top_share"].values())
 
 
 def test_constant_gate_fits_to_convergence():
@@ -56,11 +59,15 @@ def test_constant_gate_fits_to_convergence():
     noise = rng.uniform(0.01, 0.99, n)
     data = GateData(np.stack([noise, good], 1), y, np.arange(n), None, np.zeros(n, int))
     gate = create("constant", 2)
-    history = fit_gate(gate, data, data, GateTrainConfig("constant", "", "", ""))
+    history = fit_gate(
+        gate, data, data, GateTrainConfig("constant", "", "", "", experts=["noise", "good"])
+    )
     w = torch.softmax(gate.weight.detach(), 0).numpy()
     assert w[1] > 0.9  # the informative expert takes the weight
     # converged: a further L-BFGS run does not lower the loss
-    again = fit_gate(gate, data, data, GateTrainConfig("constant", "", "", ""))
+    again = fit_gate(
+        gate, data, data, GateTrainConfig("constant", "", "", "", experts=["noise", "good"])
+    )
     assert again[0]["train_loss"] >= history[0]["train_loss"] - 1e-6
 
 

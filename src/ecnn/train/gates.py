@@ -29,6 +29,7 @@ from ecnn.data import open_dataset
 from ecnn.ensemble import Ensemble
 from ecnn.errors import ConfigError
 from ecnn.evaluate.metrics import accuracy
+from ecnn.evaluate.usage import gate_usage
 from ecnn.experts import Expert, create
 from ecnn.experts.registry import DEFAULT_WEIGHTS
 from ecnn.gating import GATES, Gate, combine
@@ -166,33 +167,27 @@ def _predict(gate: Gate, data: GateData) -> tuple[np.ndarray, np.ndarray]:
     return torch.cat(ys).double().numpy(), torch.cat(ws).double().numpy()
 
 
-def weight_spread(weights: np.ndarray) -> dict[str, Any]:
-    """How gate weights ``(N, n)`` spread: mean per expert, share of grasps each expert leads,
-    mean entropy (nats; ln n is uniform)."""
-    w = np.asarray(weights, dtype=np.float64)
-    top = np.bincount(w.argmax(axis=1), minlength=w.shape[1]) / max(len(w), 1)
-    entropy = -(w * np.log(np.clip(w, 1e-12, 1))).sum(axis=1)
-    return {
-        "mean_weight": w.mean(axis=0).tolist(),
-        "top_share": top.tolist(),
-        "entropy": float(entropy.mean()),
-    }
-
-
-def _epoch_record(gate: Gate, val: GateData, epoch: int, train_loss: float) -> dict[str, Any]:
+def _epoch_record(
+    gate: Gate, val: GateData, names: list[str], epoch: int, train_loss: float
+) -> dict[str, Any]:
     predicted, w = _predict(gate, val)
-    with torch.inference_mode():
-        val_loss = float(np.mean([_loss(gate, val, r).item() for r in _chunks(len(val.y))]))
+    p = torch.from_numpy(predicted).float().clamp(1e-4, 1 - 1e-4)  # the values _loss mixes
+    y = torch.from_numpy(val.y).float()
+    bce = torch.nn.functional.binary_cross_entropy
+    val_loss = float(np.mean([bce(p[r], y[r]).item() for r in _chunks(len(val.y))]))
+    usage = gate_usage([w], names)
     return {
         "epoch": epoch,
         "train_loss": train_loss,
         "val_loss": val_loss,
         "val_accuracy": accuracy(predicted, val.y),
-        **weight_spread(w),
+        **{k: usage[k] for k in ("mean_weight", "top_share", "tied_share", "entropy")},
     }
 
 
-def _fit_lbfgs(gate: Gate, train: GateData, val: GateData) -> list[dict[str, Any]]:
+def _fit_lbfgs(
+    gate: Gate, train: GateData, val: GateData, names: list[str]
+) -> list[dict[str, Any]]:
     """Full-batch L-BFGS to convergence (for gates with a few parameters)."""
     opt = torch.optim.LBFGS(
         gate.parameters(), lr=1.0, max_iter=500, tolerance_grad=1e-9, line_search_fn="strong_wolfe"
@@ -209,7 +204,7 @@ def _fit_lbfgs(gate: Gate, train: GateData, val: GateData) -> list[dict[str, Any
     opt.step(closure)
     with torch.no_grad():
         loss = float(_loss(gate, train, rows))
-    return [_epoch_record(gate, val, 0, loss)]
+    return [_epoch_record(gate, val, names, 0, loss)]
 
 
 def fit_gate(
@@ -219,7 +214,7 @@ def fit_gate(
     if not any(p.requires_grad for p in gate.parameters()):
         return []
     if gate.input_kind == "none":
-        return _fit_lbfgs(gate, train, val)
+        return _fit_lbfgs(gate, train, val, config.experts)
     history: list[dict[str, Any]] = []
     gen = torch.Generator().manual_seed(config.seed)
     opt = torch.optim.Adam(gate.parameters(), lr=config.lr, weight_decay=1e-4)
@@ -236,7 +231,7 @@ def fit_gate(
             opt.step()
             losses.append(loss.item())
         schedule.step()
-        record = _epoch_record(gate, val, epoch, float(np.mean(losses)))
+        record = _epoch_record(gate, val, config.experts, epoch, float(np.mean(losses)))
         record["lr"] = schedule.get_last_lr()[0]
         history.append(record)
         log.info("gate epoch %d: %s", epoch, record)
@@ -290,7 +285,7 @@ def train_gate(config: GateTrainConfig) -> dict[str, Any]:
     else:
         history = fit_gate(gate, train, val, config)
         predicted, w = _predict(gate, val)
-        combiner, spread = gate, weight_spread(w)
+        combiner, spread = gate, gate_usage([w], config.experts)
     ensemble = Ensemble(experts, combiner, calibration)
     card = {
         "kind": ensemble.kind,
