@@ -33,7 +33,7 @@ from ecnn.evaluate.provenance import footnotes, gate_provenance, leak_check, mar
 from ecnn.evaluate.usage import gate_usage
 from ecnn.experts.base import Expert, GenerativeExpert
 from ecnn.fileio import read_json
-from ecnn.gating.calibration import oracle_correct
+from ecnn.gating.calibration import expert_correct, oracle_correct
 from ecnn.grasp import GraspBatch, detection_accuracy
 
 ON_VALIDATION = "gate-validation"
@@ -156,8 +156,10 @@ def evaluate(
         diff, ci = paired_difference(quality, q_best, y, objects, rounds, seed)
         rows.append(r | {"vs_best_expert": diff, "vs_best_expert_ci": ci})
         leak["models"][name] = own["models"][expert.name]
-    rows += _oracles(ensembles, q, y, objects, names, best, rounds, seed, common, leak)
-    seen = _calibrated(ensembles, q)
+    calibration = next((e.calibration for e in ensembles if e.calibration is not None), None)
+    seen = q if calibration is None else calibration(q)
+    calibrated = calibration is not None
+    rows += _oracles(seen, calibrated, y, objects, names, best, rounds, seed, common, leak)
     result: dict[str, Any] = {
         "data": str(data),
         **common,
@@ -176,18 +178,12 @@ def evaluate(
     return result
 
 
-def _calibrated(ensembles: list[Ensemble], q: np.ndarray) -> np.ndarray:
-    """Expert qualities through the first ensemble's Platt calibration that has one."""
-    calibration = next((e.calibration for e in ensembles if e.calibration is not None), None)
-    return q if calibration is None else calibration(q)
-
-
 def diversity(
     q: np.ndarray, y: np.ndarray, objects: np.ndarray, best: int, rounds: int, seed: int
 ) -> dict[str, Any]:
     """Share of grasps on which expert ``best`` is wrong and another expert is right (at 0.5),
     with its object-bootstrap interval, and per object."""
-    right = (q >= 0.5) == (np.asarray(y)[:, None] == 1)
+    right = expert_correct(q, y)
     others = np.delete(right, best, axis=1).any(axis=1)
     rescued = (~right[:, best] & others).astype(float)
     value, ci = bootstrap(lambda r, _y: float(np.mean(r)), rescued, y, objects, rounds, seed)
@@ -196,8 +192,8 @@ def diversity(
 
 
 def _oracles(
-    ensembles: list[Ensemble],
-    q: np.ndarray,
+    seen: np.ndarray,
+    calibrated: bool,
     y: np.ndarray,
     objects: np.ndarray,
     names: list[str],
@@ -207,10 +203,8 @@ def _oracles(
     common: dict[str, int],
     leak: dict[str, Any],
 ) -> list[dict[str, Any]]:
-    """The oracle over the (calibrated, where an ensemble has calibration) experts and the
-    oracle of {best expert, always-fail}."""
-    calibration = next((e.calibration for e in ensembles if e.calibration is not None), None)
-    seen = _calibrated(ensembles, q)
+    """The oracle over the expert qualities ``seen`` (``calibrated`` where an ensemble has
+    calibration) and the oracle of {best expert, always-fail}."""
     k = names.index(best)
     members = {
         "oracle": (seen, names),
@@ -225,7 +219,7 @@ def _oracles(
                 "name": name,
                 "kind": "oracle",
                 "members": who + (["always-fail"] if name != "oracle" else []),
-                "calibrated": calibration is not None,
+                "calibrated": calibrated,
                 "accuracy": value,
                 "accuracy_ci": ci,
                 **{m: None for m in METRICS if m != "accuracy"},

@@ -9,7 +9,14 @@ from sklearn.linear_model import LogisticRegression
 
 from ecnn.experts.calibration import Platt, logit, sigmoid
 
-__all__ = ["PlattCalibration", "Stacking", "logit", "oracle_correct", "sigmoid"]
+__all__ = [
+    "PlattCalibration",
+    "Stacking",
+    "expert_correct",
+    "logit",
+    "oracle_correct",
+    "sigmoid",
+]
 
 
 def _check(q: np.ndarray, y: np.ndarray) -> None:
@@ -71,6 +78,11 @@ class Stacking:
         return cls(np.asarray(d["coef"], dtype=np.float64), float(d["intercept"]))
 
 
+def expert_correct(q: np.ndarray, y: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+    """Per grasp and expert ``(N, n)``: does the expert classify the grasp right?"""
+    return (q >= threshold) == (np.asarray(y)[:, None] == 1)
+
+
 def oracle_correct(q: np.ndarray, y: np.ndarray, threshold: float = 0.5) -> np.ndarray:
     """Per grasp: does *any* expert classify it right? The bound a gate could reach."""
-    return ((q >= threshold) == (np.asarray(y)[:, None] == 1)).any(axis=1)
+    return expert_correct(q, y, threshold).any(axis=1)
