@@ -19,6 +19,7 @@ OPTIONAL = (
 
 
 GATE_OPTIONAL = ("epochs", "seed", "lr", "patience", "objects", "weights", "size", "mix", "balance")
+"""The same for ``ecnn train gate`` (GateTrainConfig's defaults)."""
 
 
 def _given(args: argparse.Namespace) -> dict[str, Any]:
@@ -86,21 +87,7 @@ def _gate_command(args: argparse.Namespace, given: dict[str, Any]) -> str:
 def _gate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     from ecnn.train.gates import GateTrainConfig, train_gate
 
-    given = {
-        k: getattr(args, k)
-        for k in (
-            "epochs",
-            "seed",
-            "lr",
-            "patience",
-            "objects",
-            "weights",
-            "size",
-            "mix",
-            "balance",
-        )
-        if getattr(args, k) is not None
-    }
+    given = {k: getattr(args, k) for k in GATE_OPTIONAL if getattr(args, k) is not None}
     config = GateTrainConfig(
         kind=args.kind,
         data=args.data,
