@@ -36,6 +36,7 @@ from ecnn.evaluate.run import (
     gate_records,
     table,
     usage_table,
+    validation_choice,
 )
 from ecnn.experts import Expert, bundled_weights, create
 from ecnn.experts.registry import DEFAULT_WEIGHTS, resolve_weights
@@ -136,13 +137,6 @@ def _combiners(
     return cards
 
 
-def best_on_validation(cards: list[dict[str, Any]]) -> str:
-    """The expert most accurate on the gates' validation objects (uncalibrated gate cards)."""
-    plain = next(c for c in cards if c["config"]["calibrate"] is False)
-    accuracies = plain["validation"]["experts"]
-    return max(EXPERTS, key=lambda n: accuracies[n])
-
-
 def finetune(
     name: str, gate_data: Path, out: Path, epochs: int, seed: int, command: str
 ) -> tuple[Expert, dict[str, Any]]:
@@ -207,7 +201,7 @@ def run_domain(
         ensembles, data["gate-train"], caches["gate-train"], size.gate_epochs, seed, command
     )
     step(f"{domain.name}: train gates")
-    best = best_on_validation(cards)
+    best = validation_choice([{"training": card} for card in cards], EXPERTS)
     baselines, tuned = {}, None
     if fine_tune:
         expert, tuned = finetune(
