@@ -20,9 +20,9 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from ecnn.camera_files import read_camera, read_extrinsics
 from ecnn.client import GraspClient, ServiceError
 from ecnn.predict import load_observation, load_scorer, predict
-from ecnn.sensors import read_camera, read_extrinsics
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from ecnn.camera import Camera, Intrinsics, look_at
+from ecnn.camera_files import camera_info_dict, write_yaml
 from ecnn.data.images import write_depth_png, write_png
 from ecnn.fileio import write_json
-from ecnn.sensors import camera_info_dict, write_yaml
 from ecnn.sim.objects import parse_objects
 from ecnn.sim.scene import SceneConfig, SensorModel, SimScene
 

@@ -11,9 +11,9 @@ import time
 import pytest
 
 from ecnn.camera import Camera
+from ecnn.camera_files import camera_info_dict, write_yaml
 from ecnn.client import GraspClient, ServiceError, multipart
 from ecnn.data.images import write_depth_png, write_png
-from ecnn.sensors import camera_info_dict, write_yaml
 
 from conftest import ROOT, make_scene
 

@@ -10,12 +10,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ecnn.camera import Camera
+from ecnn.camera_files import camera_info_dict, read_camera, read_extrinsics, write_yaml
 from ecnn.data.images import write_depth_png, write_png
 from ecnn.experts import create
 from ecnn.grasp import GraspBatch
 from ecnn.predict import load_observation, predict
 from ecnn.robot import robot_grasps
-from ecnn.sensors import camera_info_dict, read_camera, read_extrinsics, write_yaml
 from ecnn.sim.hand import TIP_OFFSET, FloatingHand
 from ecnn.sim.objects import parse_objects
 from ecnn.sim.scene import SceneConfig, SimScene

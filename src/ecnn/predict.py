@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from ecnn.camera import Camera
+from ecnn.camera_files import CameraInfo
 from ecnn.data.images import Source, read_depth, read_rgb
 from ecnn.data.sample import Sample, check_images
 from ecnn.ensemble import Ensemble, bundled
@@ -22,7 +23,6 @@ from ecnn.experts.base import Expert, GenerativeExpert
 from ecnn.fileio import atomic_path
 from ecnn.grasp import GraspBatch
 from ecnn.robot import robot_grasps
-from ecnn.sensors import CameraInfo
 from ecnn.sim.sampler import place_grasps, sample_grasps
 
 PRESET_BY_SIZE = {(300, 300): "sim", (480, 640): "realsense"}

@@ -14,6 +14,7 @@ import pytest
 import uvicorn
 
 from ecnn.camera import Camera
+from ecnn.camera_files import camera_info_dict, read_camera, write_yaml
 from ecnn.cli import main
 from ecnn.client import GraspClient, ServiceError, multipart
 from ecnn.data.images import write_depth_png, write_png
@@ -21,7 +22,6 @@ from ecnn.ensemble import Ensemble
 from ecnn.experts import create
 from ecnn.gating import create as create_gate
 from ecnn.predict import load_observation, predict
-from ecnn.sensors import camera_info_dict, read_camera, write_yaml
 from ecnn.serve import ServeSettings, create_app
 
 from conftest import make_scene

@@ -9,8 +9,8 @@ from ecnn.cli.common import add_command
 
 
 def _predict(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    from ecnn.camera_files import read_camera, read_extrinsics
     from ecnn.predict import draw_overlay, load_observation, load_scorer, predict
-    from ecnn.sensors import read_camera, read_extrinsics
 
     scorer = load_scorer(args.ensemble, args.expert, args.weights)
     camera = None if args.camera is None else read_camera(args.camera)

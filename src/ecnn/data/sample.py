@@ -105,6 +105,12 @@ class Sample:
             raise ImageError("dense_quality must lie in [0, 1]", source)
 
     @property
+    def condition(self) -> str:
+        """The scene's material and light condition (``meta["condition"]``; ``opaque`` when the
+        dataset does not record one, as scenes made before conditions existed)."""
+        return str(self.meta.get("condition", "opaque"))
+
+    @property
     def shape(self) -> tuple[int, int]:
         """Image size ``(H, W)``."""
         return self.depth.shape

@@ -16,7 +16,7 @@ import contextlib
 import hashlib
 import json
 from collections.abc import Iterator, Sequence
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -27,10 +27,8 @@ from ecnn.errors import ConfigError
 from ecnn.experts import adapters
 from ecnn.experts.adapters import CHANNELS, ImageAdapter, NetworkInput, fill_invalid_depth
 from ecnn.experts.maps import GraspMaps, MapReadout
+from ecnn.experts.weights import Weights
 from ecnn.grasp import GraspBatch
-
-if TYPE_CHECKING:
-    from ecnn.experts.registry import Weights
 
 
 class InputAdapter(Protocol):

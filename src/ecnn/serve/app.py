@@ -21,11 +21,11 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException
 
+from ecnn.camera_files import read_camera, read_extrinsics
 from ecnn.ensemble import Ensemble
 from ecnn.errors import EcnnError
 from ecnn.experts.base import Expert
 from ecnn.predict import load_observation, predict
-from ecnn.sensors import read_camera, read_extrinsics
 from ecnn.serve.schemas import Error, Experts, GraspsDocument, Health
 
 DEPTH_HELP = "depth: float32 metres (TIFF, .npy) or 16-bit units (PNG, TIFF, .npy), mm by default"

@@ -11,8 +11,8 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from ecnn.camera import Camera
+from ecnn.camera_files import CameraInfo, camera_info_dict, read_camera, read_extrinsics, write_yaml
 from ecnn.errors import DataError, ImageError
-from ecnn.sensors import CameraInfo, camera_info_dict, read_camera, read_extrinsics, write_yaml
 
 K = [615.0, 0.0, 320.5, 0.0, 614.0, 240.25, 0.0, 0.0, 1.0]
 D = [-0.12, 0.03, 0.001, -0.0005, 0.0]
