@@ -13,7 +13,7 @@ from ecnn.cli.common import add_command
 
 OPTIONAL = (
     "epochs", "seed", "batch_size", "lr", "patience", "val_fraction", "size", "label",
-    "threshold", "objects", "max_scenes", "init", "max_grasps", "loss",
+    "threshold", "objects", "max_scenes", "init", "max_grasps", "loss", "bins",
 )  # fmt: skip
 """Arguments that default to TrainConfig's values when not given."""
 
@@ -116,7 +116,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         _expert,
         "train one expert; under torchrun it runs distributed (DistributedDataParallel)",
     )
-    p.add_argument("name", help="which expert: ggcnn, ggcnn-rgb, gqcnn or grconvnet")
+    p.add_argument("name", help="which expert: ggcnn, ggcnn2, ggcnn-rgb, gqcnn or grconvnet")
     p.add_argument("--data", required=True, help="dataset folder (ecnn scenes, Cornell, Jacquard)")
     p.add_argument("--out", required=True, help="output .safetensors (card .json beside it)")
     p.add_argument("--epochs", type=int, help="most epochs (default 30)")
@@ -138,7 +138,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "input (default 0.4; 0: centred crop)",
     )
     p.add_argument("--max-grasps", type=int, help="GQ-CNN: grasps per scene at most (128)")
-    p.add_argument("--loss", help="map (generative default), mse, smooth-l1 or cross-entropy")
+    p.add_argument(
+        "--loss", help="bins (angle-resolved default), map (four-head default), mse, smooth-l1"
+    )
+    p.add_argument(
+        "--bins",
+        type=int,
+        help="generative experts: angle bins of the head (default 16, or the --init model's; "
+        "0: the published four heads, one regressed angle per pixel)",
+    )
     p.add_argument(
         "--threshold", type=float, help="analytic quality threshold (default 0.2, ROBUST_THRESHOLD)"
     )

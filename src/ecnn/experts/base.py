@@ -26,6 +26,7 @@ from ecnn.data.sample import Sample
 from ecnn.errors import ConfigError
 from ecnn.experts import adapters
 from ecnn.experts.adapters import CHANNELS, ImageAdapter, NetworkInput, fill_invalid_depth
+from ecnn.experts.angle_maps import AngleMaps, AngleReadout
 from ecnn.experts.maps import GraspMaps, MapReadout
 from ecnn.experts.weights import Weights
 from ecnn.grasp import GraspBatch
@@ -210,20 +211,20 @@ class GenerativeExpert(Expert):
 
     generative = True
     input_adapter: ImageAdapter
-    output_adapter: MapReadout
+    output_adapter: MapReadout | AngleReadout
 
-    def maps_many(self, observations: Sequence[Sample]) -> list[GraspMaps]:
+    def maps_many(self, observations: Sequence[Sample]) -> list[GraspMaps | AngleMaps]:
         """Post-processed grasp maps of each observation (one forward pass per image)."""
         if not observations:
             return []
         network_input = self.input_adapter(observations, [GraspBatch.empty()] * len(observations))
         return self.output_adapter.maps(self.forward(network_input), network_input.context)
 
-    def maps(self, observation: Sample) -> GraspMaps:
+    def maps(self, observation: Sample) -> GraspMaps | AngleMaps:
         """Post-processed grasp maps of one observation."""
         return self.maps_many([observation])[0]
 
-    def read_out(self, maps: GraspMaps, grasps: GraspBatch) -> np.ndarray:
+    def read_out(self, maps: GraspMaps | AngleMaps, grasps: GraspBatch) -> np.ndarray:
         """Qualities ``(N,)`` in [0, 1] of grasps (observation pixels) on computed maps."""
         return self.output_adapter.read(maps, grasps)
 
@@ -233,7 +234,9 @@ class GenerativeExpert(Expert):
         maps = self.maps_many(observations)
         return [self.read_out(m, g) for m, g in zip(maps, grasps, strict=True)]
 
-    def propose(self, observation: Sample, k: int, maps: GraspMaps | None = None) -> GraspBatch:
+    def propose(
+        self, observation: Sample, k: int, maps: GraspMaps | AngleMaps | None = None
+    ) -> GraspBatch:
         """Up to ``k`` grasps at the quality map's peaks, best first, in observation pixels.
 
         Fewer than ``k`` come back where fewer peaks pass the read-out's threshold. Each has the

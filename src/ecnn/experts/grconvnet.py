@@ -6,7 +6,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ecnn.experts.ggcnn import HEADS, fused_heads
+from ecnn.experts.heads import HEADS, add_heads, apply_heads
 
 
 class ResidualBlock(nn.Module):
@@ -26,18 +26,27 @@ class ResidualBlock(nn.Module):
 
 
 class GRConvNet(nn.Module):
-    """GR-ConvNet v3: 224x224 image (depth then RGB) in, (pos, cos 2θ, sin 2θ, width) maps out.
+    """GR-ConvNet v3: 224x224 image (depth then RGB) in, grasp maps out.
 
     ``channels`` is the base width C (16: 479,156 parameters, as the published Cornell model);
-    ``dropout`` is the probability of the dropout applied before each head while training.
-    State-dict keys are the published ones. Weights and activations are kept channels-last and
-    the heads run fused in eval mode (faster on CPU, same numbers).
+    ``dropout`` is the probability of the dropout applied before the heads while training.
+    With ``bins`` None the heads are the published ``(pos, cos 2θ, sin 2θ, width)`` ones and the
+    state-dict keys are the published ones; with ``bins`` K the published trunk ends in the
+    angle-resolved head (:mod:`ecnn.experts.heads`). Weights and activations are kept
+    channels-last and the four heads run fused in eval mode (faster on CPU, same numbers).
     """
 
-    def __init__(self, in_channels: int = 4, channels: int = 16, dropout: float = 0.0):
+    def __init__(
+        self,
+        in_channels: int = 4,
+        channels: int = 16,
+        dropout: float = 0.0,
+        bins: int | None = None,
+    ):
         super().__init__()
         c = channels
         self.in_channels, self.channels, self.p_dropout = in_channels, channels, dropout
+        self.bins = bins
         self.conv1 = nn.Conv2d(in_channels, c, 9, stride=1, padding=4)
         self.bn1 = nn.BatchNorm2d(c)
         self.conv2 = nn.Conv2d(c, 2 * c, 4, stride=2, padding=1)
@@ -54,10 +63,7 @@ class GRConvNet(nn.Module):
         self.conv5 = nn.ConvTranspose2d(2 * c, c, 4, stride=2, padding=2, output_padding=1)
         self.bn5 = nn.BatchNorm2d(c)
         self.conv6 = nn.ConvTranspose2d(c, c, 9, stride=1, padding=4)
-        self.pos_output = nn.Conv2d(c, 1, kernel_size=2)
-        self.cos_output = nn.Conv2d(c, 1, kernel_size=2)
-        self.sin_output = nn.Conv2d(c, 1, kernel_size=2)
-        self.width_output = nn.Conv2d(c, 1, kernel_size=2)
+        add_heads(self, c, bins)
         self.dropout = nn.Dropout(p=dropout)
         for m in self.modules():
             if isinstance(m, nn.Conv2d | nn.ConvTranspose2d):
@@ -65,7 +71,7 @@ class GRConvNet(nn.Module):
         self.to(memory_format=torch.channels_last)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """Maps ``(pos, cos, sin, width)``, each ``(B, 1, H, W)``, of images ``(B, C, H, W)``."""
+        """Grasp maps of images ``(B, C, H, W)`` (see :func:`~ecnn.experts.heads.apply_heads`)."""
         x = F.relu(self.bn1(self.conv1(x.contiguous(memory_format=torch.channels_last))))
         x = F.relu(self.bn2(self.conv2(x)))
         x = F.relu(self.bn3(self.conv3(x)))
@@ -74,5 +80,7 @@ class GRConvNet(nn.Module):
         x = F.relu(self.bn5(self.conv5(x)))
         x = self.conv6(x)
         if self.training and self.p_dropout > 0:
+            if self.bins is not None:
+                return apply_heads(self, self.dropout(x), self.bins)
             return tuple(getattr(self, f"{h}_output")(self.dropout(x)) for h in HEADS)
-        return fused_heads(self, x)
+        return apply_heads(self, x, self.bins)

@@ -22,10 +22,13 @@ from torch import nn
 
 from ecnn.errors import ConfigError, WeightsError
 from ecnn.experts.adapters import CHANNELS, GraspCropAdapter, ImageAdapter, SoftmaxReadout
+from ecnn.experts.angle_maps import AngleReadout
 from ecnn.experts.base import Expert, GenerativeExpert
 from ecnn.experts.ggcnn import GGCNN
+from ecnn.experts.ggcnn2 import GGCNN2
 from ecnn.experts.gqcnn import GQCNN
 from ecnn.experts.grconvnet import GRConvNet
+from ecnn.experts.heads import ANGLE_BINS, head_keys
 from ecnn.experts.maps import MapReadout
 from ecnn.experts.weights import Weights
 from ecnn.fileio import atomic_path, write_json
@@ -130,6 +133,22 @@ def load_state(module: nn.Module, tensors: Mapping[str, torch.Tensor], source: s
     module.load_state_dict(dict(tensors), strict=True)
 
 
+def load_trunk(
+    module: nn.Module, tensors: Mapping[str, torch.Tensor], source: str = ""
+) -> list[str]:
+    """Load ``tensors`` into ``module``: all of them when the heads match, else the trunk only
+    (e.g. published four-head weights under a new angle-resolved head). Returns the keys left
+    at their initial values; any other mismatch raises WeightsError naming the keys."""
+    own = module.state_dict()
+    if head_keys(own) == head_keys(tensors):
+        load_state(module, tensors, source)
+        return []
+    trunk = {k: v for k, v in tensors.items() if k not in head_keys(tensors)}
+    new = sorted(head_keys(own))
+    load_state(module, {**trunk, **{k: own[k] for k in new}}, source)
+    return new
+
+
 def save_weights(expert: Expert, path: str | Path, card: dict[str, Any] | None = None) -> Weights:
     """Write the expert's state dict as safetensors plus its model card (``sha256`` filled in).
 
@@ -194,14 +213,27 @@ def _generative(
     calibration: Sequence[float] | None,
     config: dict[str, Any],
 ) -> Expert:
+    bins = config.get("bins")
+    readout = (
+        MapReadout(calibration=_platt(calibration))
+        if bins is None
+        else AngleReadout(bins, calibration=_platt(calibration))
+    )
     return GenerativeExpert(
         name,
         network,
         ImageAdapter(inputs, size, crop, invalid_depth, roi),
-        MapReadout(calibration=_platt(calibration)),
+        readout,
         inputs=inputs,
         config=config,
     )
+
+
+def _config(arch: str, in_channels: int, bins: int | None, **more: Any) -> dict[str, Any]:
+    """An architecture's config; four-head networks keep the key set they had before ``bins``
+    existed (so their fingerprints, and caches made with them, stay valid)."""
+    head = {} if bins is None else {"bins": bins}
+    return {"arch": arch, "in_channels": in_channels, **more, **head}
 
 
 def _ggcnn(
@@ -209,20 +241,34 @@ def _ggcnn(
     invalid_depth: str = "inpaint",
     roi: float | None = None,
     calibration: Sequence[float] | None = None,
+    bins: int | None = ANGLE_BINS,
 ) -> Expert:
-    config = {"arch": "ggcnn", "in_channels": 1}
-    return _generative(
-        "ggcnn", GGCNN(1), "depth", 300, crop, invalid_depth, roi, calibration, config
-    )
+    config = _config("ggcnn", 1, bins)
+    net = GGCNN(1, bins)
+    return _generative("ggcnn", net, "depth", 300, crop, invalid_depth, roi, calibration, config)
+
+
+def _ggcnn2(
+    crop: int | None = None,
+    invalid_depth: str = "inpaint",
+    roi: float | None = None,
+    calibration: Sequence[float] | None = None,
+    bins: int | None = ANGLE_BINS,
+) -> Expert:
+    config = _config("ggcnn2", 1, bins)
+    net = GGCNN2(1, bins)
+    return _generative("ggcnn2", net, "depth", 300, crop, invalid_depth, roi, calibration, config)
 
 
 def _ggcnn_rgb(
     crop: int | None = None,
     roi: float | None = None,
     calibration: Sequence[float] | None = None,
+    bins: int | None = ANGLE_BINS,
 ) -> Expert:
-    config = {"arch": "ggcnn", "in_channels": 3}
-    return _generative("ggcnn-rgb", GGCNN(3), "rgb", 300, crop, "inpaint", roi, calibration, config)
+    config = _config("ggcnn", 3, bins)
+    net = GGCNN(3, bins)
+    return _generative("ggcnn-rgb", net, "rgb", 300, crop, "inpaint", roi, calibration, config)
 
 
 def _grconvnet(
@@ -232,9 +278,10 @@ def _grconvnet(
     invalid_depth: str = "inpaint",
     roi: float | None = None,
     calibration: Sequence[float] | None = None,
+    bins: int | None = ANGLE_BINS,
 ) -> Expert:
-    config = {"arch": "grconvnet3", "in_channels": 4, "channels": channels, "dropout": dropout}
-    net = GRConvNet(4, channels, dropout)
+    config = _config("grconvnet3", 4, bins, channels=channels, dropout=dropout)
+    net = GRConvNet(4, channels, dropout, bins)
     return _generative("grconvnet", net, "rgbd", 224, crop, invalid_depth, roi, calibration, config)
 
 
@@ -251,6 +298,7 @@ def _gqcnn(crop: int = 96, calibration: Sequence[float] | None = None, **adapter
 
 
 register("ggcnn", _ggcnn, inputs="depth", description="GG-CNN on depth (Morrison et al. 2018)")
+register("ggcnn2", _ggcnn2, inputs="depth", description="GG-CNN2 on depth (Morrison et al. 2019)")
 register("ggcnn-rgb", _ggcnn_rgb, inputs="rgb", description="GG-CNN on RGB")
 register("gqcnn", _gqcnn, inputs="depth", description="GQ-CNN 4.0-PJ-style grasp classifier")
 register("grconvnet", _grconvnet, inputs="rgbd", description="GR-ConvNet v3 on RGB-D (2020)")

@@ -31,12 +31,14 @@ from ecnn.evaluate.provenance import inherit
 from ecnn.experts import registry
 from ecnn.experts.adapters import GraspCropAdapter, ImageAdapter
 from ecnn.experts.calibration import calibration_report
+from ecnn.grasp import GraspBatch
 from ecnn.sim.analytic import ROBUST_THRESHOLD
+from ecnn.train.angle_examples import AngleExamples
 from ecnn.train.checkpoint import load_checkpoint, save_checkpoint
 from ecnn.train.examples import CropExamples, MapExamples, grasp_labels
 from ecnn.train.losses import LOSSES, SPECS, example_losses
 from ecnn.train.scenes import select_scenes
-from ecnn.train.validate import classifier_metrics, map_hits, map_readouts
+from ecnn.train.validate import classifier_metrics, map_validation, readout_for
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +67,7 @@ class TrainConfig:
     max_scenes: int | None = None
     augment: bool = True
     init: str | None = None
+    bins: int | None = None
     resume: bool = False
     device: str = "cpu"
     command: str = field(default="", compare=False)
@@ -106,7 +109,6 @@ class Trainer:
         if config.roi is not None and not 0 < config.roi <= 1:
             raise ConfigError(f"--roi: expected a fraction in (0, 1], got {config.roi!r}")
         self.config, self.spec = config, SPECS[config.expert]
-        self.loss = config.loss or self.spec.loss
         self.rank, self.world = _world()
         self.size = config.size or self.spec.size
         self.device = torch.device(config.device)
@@ -126,14 +128,25 @@ class Trainer:
         }
         self.options.pop("calibration", None)  # a new calibration is fitted for the new weights
         self.generative = self.spec.loss != "cross-entropy"
+        if config.bins is not None and self.generative:
+            self.options["bins"] = config.bins or None  # 0: the published four heads
+        self.bins = self.options.get("bins") if self.generative else None
+        self.loss = config.loss or ("bins" if self.bins else self.spec.loss)
+        if self.generative and self.bins is None and self.loss in ("bins", "cross-entropy"):
+            self.loss = "map"
+        if (self.loss == "bins") != bool(self.bins):
+            raise ConfigError(f"--loss {self.loss} does not fit a network with bins={self.bins}")
         if self.generative and config.roi is not None:
             self.options["roi"] = config.roi
         self.inputs = registry.spec(config.expert).inputs
         self._make_examples()
         torch.manual_seed(config.seed)
         self.expert = registry.spec(config.expert).factory(**self.options)
+        self.new_keys: list[str] = []
         if self.init is not None:
-            registry.load_state(self.expert.module, self.init.tensors(), str(self.init.file))
+            self.new_keys = registry.load_trunk(
+                self.expert.module, self.init.tensors(), str(self.init.file)
+            )
         self.net = self.expert.module.to(self.device)
         self.model = self.net
         if self.world > 1:
@@ -147,6 +160,16 @@ class Trainer:
         if self.generative:
             crop, roi = self.options.get("crop"), self.options.get("roi")
             label = None if self.label == "rectangles" else self.label
+            self.adapter = ImageAdapter(self.inputs, self.size, crop, roi=roi).settings()
+            if self.bins:
+                common = (self.inputs, self.size, self.bins, c.seed)
+                self.train_set = AngleExamples(
+                    self.dataset, self.train_idx, *common, c.augment, crop, roi, label, c.threshold
+                )
+                self.val_set = AngleExamples(
+                    self.dataset, self.val_idx, *common, False, crop, roi, label, c.threshold
+                )
+                return
             common = (self.inputs, self.size, c.seed)
             self.train_set = MapExamples(
                 self.dataset, self.train_idx, *common, c.augment, crop, roi, label, c.threshold
@@ -154,7 +177,6 @@ class Trainer:
             self.val_set = MapExamples(
                 self.dataset, self.val_idx, *common, False, crop, roi, label, c.threshold
             )
-            self.adapter = ImageAdapter(self.inputs, self.size, crop, roi=roi).settings()
             return
         stats = ("image_mean", "image_std", "pose_mean", "pose_std")
         given = (
@@ -243,29 +265,45 @@ class Trainer:
         for i in range(0, len(mine), self.config.batch_size):
             positions = mine[i : i + self.config.batch_size]
             if self.generative:
-                examples = [self.val_set.example(p) for p in positions]
-                outputs, _ = self._forward(self.val_set.stack(examples))
-                truths = [e.truth for e in examples]
-                hits = map_hits(outputs, truths)
-                read = map_readouts(outputs, truths, [e.failures for e in examples])
-                results.append((hits, read))
+                outputs, truths, failures = self._validation_outputs(positions)
+                results.append(map_validation(readout_for(self.bins), outputs, truths, failures))
             else:
                 outputs, labels = self._forward(self.val_set.batch(positions, 0))
                 p = torch.softmax(outputs.double(), dim=1)[:, 1].cpu().numpy()
                 results.extend(zip(p.tolist(), labels.cpu().tolist(), strict=True))
         results = _gather(results, self.world)
         if self.generative:
-            hits = [h for part, _ in results for h in part]
-            read = [r for _, part in results for r in part]
+            hits = [h for part, _, _ in results for h in part]
+            read = [r for _, part, _ in results for r in part]
+            errors = np.array([e for _, _, part in results for e in part], dtype=np.float64)
             accuracy = float(np.mean(hits)) if hits else math.nan
             scores, labels = (np.array(x) for x in zip(*read, strict=True)) if read else ([], [])
             metrics = classifier_metrics(np.asarray(scores), np.asarray(labels))
             score = accuracy if math.isnan(metrics["auc"]) else metrics["auc"]
-            return {"detection_accuracy": accuracy, "readout_auc": metrics["auc"], "score": score}
+            errors = errors[np.isfinite(errors)]
+            angle = float(np.degrees(np.median(errors))) if len(errors) else math.nan
+            return {
+                "detection_accuracy": accuracy,
+                "readout_auc": metrics["auc"],
+                "angle_error_deg": angle,
+                "score": score,
+            }
         scores, labels = (np.array(x) for x in zip(*results, strict=True)) if results else ([], [])
         metrics = classifier_metrics(np.asarray(scores), np.asarray(labels))
         score = metrics["auc"] if not math.isnan(metrics["auc"]) else metrics["accuracy"]
         return {**metrics, "score": score}
+
+    def _validation_outputs(
+        self, positions: list[int]
+    ) -> tuple[Any, list[GraspBatch], list[GraspBatch]]:
+        """The network's outputs on validation examples and their successes and failures."""
+        if isinstance(self.val_set, AngleExamples):
+            views = [self.val_set.view(p) for p in positions]
+            outputs, _ = self._forward(self.val_set.batch(positions, 0))
+            return outputs, [v.truth for v in views], [v.failures for v in views]
+        examples = [self.val_set.example(p) for p in positions]
+        outputs, _ = self._forward(self.val_set.stack(examples))
+        return outputs, [e.truth for e in examples], [e.failures for e in examples]
 
     def _resume_state(self) -> dict[str, Any]:
         fresh = {"epoch": 0, "history": [], "best": None, "best_epoch": None, "bad_epochs": 0}
@@ -395,7 +433,9 @@ class Trainer:
             },
             "adapter": self.adapter,
             "options": self.options,
-            "init": None if self.init is None else {"path": c.init, "sha256": self.init.sha256},
+            "init": None
+            if self.init is None
+            else {"path": c.init, "sha256": self.init.sha256, "new_keys": self.new_keys},
             "world_size": self.world,
             "torch": torch.__version__,
         }

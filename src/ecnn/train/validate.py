@@ -9,9 +9,13 @@ import torch
 from scipy import ndimage
 
 from ecnn.experts.adapters import ImageTransform
-from ecnn.experts.maps import MapReadout
-from ecnn.grasp import GraspBatch, matches
+from ecnn.experts.angle_maps import AngleMaps, AngleReadout
+from ecnn.experts.maps import GraspMaps, MapReadout
+from ecnn.grasp import GraspBatch, angle_difference, matches
 from ecnn.train.targets import WIDTH_SCALE
+
+NEAR = 3.0
+"""Pixels within which a true grasp counts as at the same place for the angle error."""
 
 
 def best_grasp(maps: Sequence[np.ndarray]) -> GraspBatch:
@@ -27,28 +31,48 @@ def best_grasp(maps: Sequence[np.ndarray]) -> GraspBatch:
     return GraspBatch.create([u], [v], 0.0, width[v, u] * WIDTH_SCALE, angle, quality[v, u])
 
 
-def map_hits(outputs: Sequence[torch.Tensor], truths: Sequence[GraspBatch]) -> list[bool]:
-    """Per image: does the top grasp of the network's maps match a true rectangle?"""
-    maps = [o.detach().cpu().numpy()[:, 0] for o in outputs]
-    return [
-        bool(len(t)) and matches(best_grasp([m[i] for m in maps]), t) for i, t in enumerate(truths)
-    ]
+def readout_for(bins: int | None) -> MapReadout | AngleReadout:
+    """The uncalibrated read-out of a four-head (``bins`` None) or angle-resolved network."""
+    return MapReadout() if bins is None else AngleReadout(bins)
 
 
-def map_readouts(
-    outputs: Sequence[torch.Tensor], truths: Sequence[GraspBatch], failures: Sequence[GraspBatch]
-) -> list[tuple[float, int]]:
-    """(read-out score, label) of every labelled grasp (network pixels) on the network's maps,
-    as the expert's output adapter reads them (uncalibrated)."""
+def angle_errors(maps: GraspMaps | AngleMaps, at: GraspBatch, truths: GraspBatch) -> np.ndarray:
+    """Angle errors (radians) of the maps' angle at the centres of the grasps ``at`` (network
+    pixels): the smallest difference to a true grasp centred within :data:`NEAR` pixels of it,
+    else to the nearest true grasp (NaN without truths)."""
+    if len(at) == 0 or len(truths) == 0:
+        return np.full(len(at), np.nan)
+    size = maps.quality.shape[0]
+    rows = np.clip(np.rint(at.v).astype(int), 0, size - 1)
+    cols = np.clip(np.rint(at.u).astype(int), 0, size - 1)
+    predicted = maps.angle[rows, cols]
+    distance = np.hypot(at.u[:, None] - truths.u[None], at.v[:, None] - truths.v[None])
+    diff = angle_difference(predicted[:, None], truths.angle[None])
+    near = distance <= NEAR
+    nearest = diff[np.arange(len(at)), distance.argmin(axis=1)]
+    return np.where(near.any(axis=1), np.where(near, diff, np.inf).min(axis=1), nearest)
+
+
+def map_validation(
+    readout: MapReadout | AngleReadout,
+    outputs: Sequence[torch.Tensor],
+    truths: Sequence[GraspBatch],
+    failures: Sequence[GraspBatch],
+) -> tuple[list[bool], list[tuple[float, int]], list[float]]:
+    """Per image, whether the top peak matches a true rectangle; (read-out score, label) of
+    every labelled grasp (network pixels), as the expert's output adapter reads them
+    (uncalibrated); and the angle error (radians) of the maps at every true grasp's centre."""
     size = outputs[0].shape[-1]
-    readout = MapReadout()
     identity = ImageTransform(0, 0, size, size)
     maps = readout.maps(tuple(o.detach().cpu() for o in outputs), [identity] * len(truths))
-    pairs: list[tuple[float, int]] = []
+    hits, pairs, errors = [], [], []
     for m, good, bad in zip(maps, truths, failures, strict=True):
+        top = readout.peaks(m, 1)
+        hits.append(bool(len(good)) and bool(len(top)) and bool(matches(top, good)))
         pairs += [(float(s), 1) for s in readout.read(m, good)]
         pairs += [(float(s), 0) for s in readout.read(m, bad)]
-    return pairs
+        errors += angle_errors(m, good, good).tolist()
+    return hits, pairs, errors
 
 
 def auc(scores: np.ndarray, labels: np.ndarray) -> float:
