@@ -45,6 +45,24 @@ def shared_data() -> Path:
     return SHARED_DATA
 
 
+def lift_quality(module, level: float = 0.6, spread: float = 0.0) -> None:
+    """Raise a random-init generative network's quality output to about ``level`` (four heads:
+    the ``pos`` bias; angle-resolved: every bin's success logit), so its maps have peaks above
+    the read-out's threshold; ``spread`` > 0 also draws the quality weights from N(0, spread)."""
+    import torch
+
+    with torch.no_grad():
+        if hasattr(module, "pos_output"):
+            if spread:
+                torch.nn.init.normal_(module.pos_output.weight, std=spread)
+            module.pos_output.bias.fill_(level)
+            return
+        k = module.bins
+        if spread:
+            torch.nn.init.normal_(module.bins_output.weight[:k], std=spread)
+        module.bins_output.bias[:k] = float(np.log(level / (1 - level)))
+
+
 def make_scene(scene_id: str = "s0", seed: int = 0, size: int = 64, n_grasps: int = 5) -> Sample:
     """A small synthetic scene: a box on a table, seeded, with labelled grasps."""
     rng = np.random.default_rng(seed)

@@ -17,7 +17,7 @@ from ecnn.gating import create as create_gate
 from ecnn.gating.calibration import PlattCalibration, Stacking
 from ecnn.gating.inputs import gate_input
 
-from conftest import make_scene
+from conftest import lift_quality, make_scene
 
 
 @pytest.fixture(scope="module")
@@ -118,8 +118,7 @@ def test_gate_weights_computed_beside_the_experts_equal_one_pass(experts):
     gate = create_gate("grasp-image", 2)
     torch.nn.init.normal_(gate.head[1].weight)
     proposer = create("ggcnn")  # a quality map with peaks, so there are proposals to weigh
-    torch.nn.init.normal_(proposer.module.pos_output.weight, std=0.5)
-    torch.nn.init.constant_(proposer.module.pos_output.bias, 0.5)
+    lift_quality(proposer.module, 0.6, spread=0.5)
     ens = Ensemble([proposer, experts[1]], gate, workers=2)
     assert sum(unit[0] == 2 for unit in ens._jobs(150)) > 1  # the gate's crops are chunked
     out = ens.score(big, big.grasps)

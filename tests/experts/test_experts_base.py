@@ -13,7 +13,7 @@ from ecnn.experts import adapters, create
 from ecnn.experts.base import torch_threads
 from ecnn.grasp import GraspBatch
 
-from conftest import make_scene
+from conftest import lift_quality, make_scene
 
 NAMES = ("ggcnn", "ggcnn-rgb", "gqcnn", "grconvnet")
 GENERATIVE = ("ggcnn", "ggcnn-rgb", "grconvnet")
@@ -37,12 +37,6 @@ def candidates(obs: Sample, n: int = 40, seed: int = 0) -> GraspBatch:
                              rng.uniform(-1.5, 1.5, n))  # fmt: skip
 
 
-def lift_quality(expert, bias: float = 0.6):
-    """A copy-free tweak so that random-init maps have peaks above the 0.2 threshold."""
-    with torch.no_grad():
-        expert.module.pos_output.bias.fill_(bias)
-
-
 @pytest.mark.parametrize("name", NAMES)
 @pytest.mark.parametrize("scene", ["cornell", "synthetic"])
 def test_score_in_unit_interval_and_deterministic(experts, name, scene, request):
@@ -60,7 +54,7 @@ def test_score_in_unit_interval_and_deterministic(experts, name, scene, request)
 def test_propose_returns_grasps_in_the_image(name, scene, request):
     obs = request.getfixturevalue("cornell") if scene == "cornell" else make_scene(size=96)
     e = create(name, threads=1)
-    lift_quality(e)
+    lift_quality(e.module)
     p = e.propose(obs, 5)
     h, w = obs.shape
     assert 1 <= len(p) <= 5
@@ -196,7 +190,7 @@ def test_published_grconvnet_scores_its_best_grasp_above_a_turned_copy(shared_da
     from ecnn.experts.registry import load_state
 
     path = shared_data / "weights/grconvnet3-cornell-rgbd-ch16/epoch_20_iou_0.97"
-    e = create("grconvnet", crop=224, threads=1)
+    e = create("grconvnet", crop=224, threads=1, bins=None)
     load_state(e.module, load_grconvnet(path).state_dict())
     best = e.propose(cornell, 1)
     assert len(best) == 1 and best.quality[0] > 0.5

@@ -16,8 +16,8 @@ def test_list_json(capsys, tmp_path, monkeypatch):
     doc = json.loads(out)
     rows = {r["name"]: r for r in doc["experts"]}
     assert {"ggcnn", "ggcnn-rgb", "gqcnn", "grconvnet"} <= set(rows)
-    assert rows["ggcnn"]["parameter_count"] == 62_420
-    assert rows["grconvnet"]["parameter_count"] == 479_156
+    assert rows["ggcnn"]["parameter_count"] == 66_032  # angle-resolved head, 16 bins
+    assert rows["grconvnet"]["parameter_count"] == 480_976
     assert rows["grconvnet"]["inputs"] == "rgbd" and rows["gqcnn"]["generative"] is False
     assert rows["ggcnn"]["fingerprint"] == create("ggcnn").fingerprint
     (demo,) = rows["ggcnn"]["bundled_weights"]
@@ -31,4 +31,4 @@ def test_list_text(capsys):
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].split()[:3] == ["name", "inputs", "parameters"]
     ggcnn = next(line for line in lines if line.startswith("ggcnn "))
-    assert "62,420" in ggcnn
+    assert "66,032" in ggcnn

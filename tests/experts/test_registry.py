@@ -26,13 +26,16 @@ from ecnn.experts import (
 )
 from ecnn.grasp import GraspBatch
 
-from conftest import make_scene
+from conftest import lift_quality, make_scene
 
 
 def test_four_experts_with_exact_sizes():
     assert {"ggcnn", "ggcnn-rgb", "gqcnn", "grconvnet"} <= set(available())
-    sizes = {"ggcnn": 62_420, "grconvnet": 479_156, "gqcnn": 631_410}
-    for name, n in sizes.items():
+    published = {"ggcnn": 62_420, "ggcnn2": 66_676, "grconvnet": 479_156}
+    for name, n in published.items():  # the published four-head networks
+        assert create(name, bins=None).parameter_count == n
+    sizes = {"ggcnn": 66_032, "ggcnn2": 67_152, "grconvnet": 480_976, "gqcnn": 631_410}
+    for name, n in sizes.items():  # the default: the angle-resolved head of 16 bins
         assert create(name).parameter_count == n
     assert create("ggcnn-rgb").module.conv1.in_channels == 3
     assert create("grconvnet", channels=32).module.conv1.out_channels == 32
@@ -61,8 +64,7 @@ def test_random_init_is_seeded_and_leaves_the_global_rng_alone():
 def test_save_and_load_by_path_reproduces_the_expert(tmp_path):
     s = make_scene(size=128)
     e = create("grconvnet", crop=100)
-    with torch.no_grad():
-        e.module.pos_output.bias.fill_(0.5)
+    lift_quality(e.module, 0.5)
     w = save_weights(e, tmp_path / "grconvnet-mine.safetensors", {"options": {"crop": 100}})
     card = json.loads((tmp_path / "grconvnet-mine.json").read_text())
     assert (

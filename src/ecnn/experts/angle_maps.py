@@ -45,6 +45,7 @@ def bin_weights(angle: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray, n
     """The two bins nearest each angle and the linear weight of the second: ``(b0, b1, t)``,
     so that a per-bin value at ``angle`` is ``(1 - t) x[b0] + t x[b1]``."""
     f = (np.asarray(normalize_angle(angle), dtype=np.float64) + np.pi / 2) * bins / np.pi - 0.5
+    f = np.round(f, 9)  # an angle at a bin centre is in that bin alone, despite rounding
     low = np.floor(f)
     b0 = low.astype(int) % bins
     return b0, (b0 + 1) % bins, f - low

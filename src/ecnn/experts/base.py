@@ -240,7 +240,8 @@ class GenerativeExpert(Expert):
         """Up to ``k`` grasps at the quality map's peaks, best first, in observation pixels.
 
         Fewer than ``k`` come back where fewer peaks pass the read-out's threshold. Each has the
-        (filled) observation depth at its centre and its read-out score as quality.
+        (filled) observation depth at its centre and its read-out score as quality, by which they
+        are ordered.
         """
         maps = self.maps(observation) if maps is None else maps
         grasps = self.output_adapter.peaks(maps, k)
@@ -251,4 +252,5 @@ class GenerativeExpert(Expert):
         rows = np.clip(np.rint(grasps.v).astype(int), 0, h - 1)
         cols = np.clip(np.rint(grasps.u).astype(int), 0, w - 1)
         grasps.data[:, 2] = depth[rows, cols]
-        return grasps.with_quality(self.read_out(maps, grasps))
+        scored = grasps.with_quality(self.read_out(maps, grasps))
+        return scored[np.argsort(-scored.quality, kind="stable")]

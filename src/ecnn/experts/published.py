@@ -1,4 +1,4 @@
-"""Safe import of published whole-model pickles (the GR-ConvNet v3 Cornell weights).
+"""Safe import of published weights: GR-ConvNet v3's whole-model pickle, GG-CNN's state dicts.
 
 The published file is ``torch.save(model)`` of ``inference.models.grconvnet3.GenerativeResnet``
 in torch's legacy (non-zip) format. A plain ``torch.load`` would import the original package
@@ -7,6 +7,10 @@ which runs no pickle code. Before any storage is read, the pickled model must ha
 v3's layers with exactly our module's state-dict shapes, and its storages may hold at most the
 architecture's element count plus :data:`ELEMENT_MARGIN`. NaN or infinite weights are refused;
 the sha256 is that of the bytes parsed.
+
+GG-CNN and GG-CNN2 publish ``torch.save(model.state_dict())`` files: a dict of tensors with
+the published key names, read the same way and checked against the published four-head
+network's keys and shapes before any storage is read.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ import numpy as np
 import torch
 
 from ecnn.errors import WeightsError
+from ecnn.experts.ggcnn import GGCNN
+from ecnn.experts.ggcnn2 import GGCNN2
 from ecnn.experts.grconvnet import GRConvNet
 from ecnn.experts.registry import load_state
 from ecnn.experts.torchfile import Limit, parse_torch_pickle, read_bytes
@@ -107,3 +113,47 @@ def load_grconvnet(path: str | Path) -> torch.nn.Module:
     net = GRConvNet(**published.hyperparameters())
     load_state(net, published.state_dict, str(path))
     return net.eval()
+
+
+STATE_DICT_NETWORKS = {"ggcnn": GGCNN, "ggcnn2": GGCNN2}
+"""Networks whose authors publish state-dict files, by expert name (one depth channel)."""
+
+
+@dataclass(frozen=True)
+class PublishedStateDict:
+    """A published state dict read safely: its tensors, network name and provenance."""
+
+    state_dict: dict[str, torch.Tensor]
+    network: str
+    sha256: str
+    source: str
+
+
+def _state_dict_limit(network: str, source: Path) -> Limit:
+    """The first-pass check: a dict of tensors with the published network's keys and shapes."""
+
+    def limit(obj: Any) -> int:
+        if not isinstance(obj, dict) or not all(
+            isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in obj.items()
+        ):
+            raise WeightsError(f"{source}: not a state dict (a dict of named tensors)")
+        with torch.device("meta"):
+            net = STATE_DICT_NETWORKS[network](1, None)
+        load_state(net, obj, str(source))
+        elements = sum(t.numel() for t in net.state_dict().values())
+        return math.floor(elements * (1 + ELEMENT_MARGIN))
+
+    return limit
+
+
+def read_state_dict(path: str | Path, network: str) -> PublishedStateDict:
+    """Read a published GG-CNN or GG-CNN2 state-dict file safely (see the module docstring)."""
+    if network not in STATE_DICT_NETWORKS:
+        raise WeightsError(f"{path}: no published state-dict layout for {network!r}")
+    source = Path(path)
+    data = read_bytes(source)
+    tensors = dict(parse_torch_pickle(data, source, _state_dict_limit(network, source)))
+    for key, t in tensors.items():
+        if t.is_floating_point() and not np.isfinite(t.numpy()).all():
+            raise WeightsError(f"{source}: {key} holds NaN or infinite weights")
+    return PublishedStateDict(tensors, network, hashlib.sha256(data).hexdigest(), source.name)

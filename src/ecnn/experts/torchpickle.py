@@ -240,6 +240,11 @@ class Storages:
                     raise WeightsError(f"{self.source}: two tensors overlap in storage {key!r}")
 
 
+def _only_metadata(state: Any) -> bool:
+    """Whether ``state`` is what ``torch.save`` of a state dict sets on it: ``_metadata`` only."""
+    return isinstance(state, dict) and set(state) == {"_metadata"}
+
+
 class RestrictedUnpickler(pickle._Unpickler):
     """An unpickler that resolves only the allow-list above; anything else is refused.
 
@@ -247,9 +252,9 @@ class RestrictedUnpickler(pickle._Unpickler):
     a pickle names (one flipped bit in a ``LONG_BINPUT`` asked for 8 GB). Only modules take
     state (``BUILD``; a tensor's ``__setstate__`` would re-stride it past the view checks),
     ``OrderedDict`` is built empty and ``set`` only of strings (either could otherwise iterate
-    a tensor, once per reference). Each instance makes its own placeholder classes, so a pickle
-    cannot alter them for the next one. Tensors are views on ``storages`` (None: a pickle that
-    may hold no storage).
+    a tensor, once per reference); the ``_metadata`` a state dict carries is dropped. Each
+    instance makes its own placeholder classes, so a pickle cannot alter them for the next one.
+    Tensors are views on ``storages`` (None: a pickle that may hold no storage).
     """
 
     def __init__(self, file: BinaryIO, source: Path, storages: Storages | None = None):
@@ -271,6 +276,9 @@ class RestrictedUnpickler(pickle._Unpickler):
         }
 
     def _load_build(self) -> None:
+        if isinstance(self.stack[-2], collections.OrderedDict) and _only_metadata(self.stack[-1]):
+            self.stack.pop()  # a state dict's version numbers: not needed, not applied
+            return
         if not isinstance(self.stack[-2], PickledModule):
             raise UnsafePickleError(
                 f"{self._source}: the pickle sets the state of a "
