@@ -1,8 +1,12 @@
 """The README's expert table: each bundled expert's source domain, its calibration on its own
 validation objects (from its model card), and, given a demo run, its test accuracy, AUC and ECE
-in the deployment and control domains and its own trial success (Panda arm).
+in the deployment and control domains and its own trial success (Panda arm); given scene
+folders (``--data NAME=DIR``, e.g. a demo's test sets), each generative expert's angle errors
+there: of its top peak against the nearest analytic success (median, 90th percentile), and of
+its maps at every analytic success.
 
-    python benchmarks/expert_table.py [--demo runs/demo/demo.json] [--tag sim-v2]
+    python benchmarks/expert_table.py [--demo runs/demo/demo.json] [--tag sim-v3] \
+        [--data deployment=runs/demo/deployment/data/test --data control=...]
 
 Prints JSON (``--markdown`` for the table).
 """
@@ -14,7 +18,15 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from ecnn.data import open_dataset
+from ecnn.experts import create
+from ecnn.experts.angle_maps import AngleMaps, bin_weights
 from ecnn.experts.registry import DEFAULT_WEIGHTS, resolve_weights
+from ecnn.grasp import angle_difference
+from ecnn.sim.analytic import ROBUST_THRESHOLD
+from ecnn.train.validate import nearest_angle_errors
 
 EXPERTS = ("ggcnn", "ggcnn-rgb", "gqcnn", "grconvnet")
 
@@ -67,17 +79,113 @@ def demo_figures(name: str, demo: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+NEAR_PX = 5.0
+"""Observation pixels within which an analytic success counts as at the same place."""
+GENERATIVE = ("ggcnn", "ggcnn-rgb", "grconvnet")
+
+
+def _spread(errors: list[float]) -> dict[str, float | int | None]:
+    e = np.degrees(np.asarray([x for x in errors if np.isfinite(x)]))
+    if len(e) == 0:
+        return {"median_deg": None, "p90_deg": None, "n": 0}
+    return {"median_deg": float(np.median(e)), "p90_deg": float(np.percentile(e, 90)), "n": len(e)}
+
+
+def width_errors(maps: Any, rows: np.ndarray, cols: np.ndarray, good: Any) -> np.ndarray:
+    """Relative errors ``|ŵ - w| / w`` of the predicted opening at each success (its own bin
+    for angle-resolved maps, the pixel's one width for four-head maps)."""
+    truth = good.width * maps.transform.scale
+    if isinstance(maps, AngleMaps):
+        b0, b1, t = bin_weights(good.angle, len(maps.bins))
+        w = (1 - t) * maps.widths[b0, rows, cols] + t * maps.widths[b1, rows, cols]
+    else:
+        w = maps.width[rows, cols]
+    return np.abs(w - truth) / np.maximum(truth, 1e-6)
+
+
+def angle_figures(name: str, tag: str, data: str, scenes: int | None = None) -> dict[str, Any]:
+    """Angle errors of one generative expert on a scene folder's analytic successes, beside
+    those of a uniformly random angle at the same pixels (the baseline: where successes of
+    many angles crowd a pixel, any angle is near one of them)."""
+    expert = create(name, weights=tag, threads=1)
+    dataset = open_dataset(data)
+    rng = np.random.default_rng(0)
+    top, at_positives, peaks, chance_top, chance_at, widths = [], [], 0, [], [], []
+    for i in range(len(dataset) if scenes is None else min(scenes, len(dataset))):
+        sample = dataset[i]
+        if sample.dense_grasps is None:
+            continue
+        good = sample.dense_grasps[np.asarray(sample.dense_quality) > ROBUST_THRESHOLD]
+        if len(good) == 0:
+            continue
+        maps = expert.maps(sample)
+        best = expert.propose(sample, 1, maps)
+        if len(best):
+            peaks += 1
+            top += nearest_angle_errors(best.u, best.v, best.angle, good, NEAR_PX).tolist()
+            guess = rng.uniform(-np.pi / 2, np.pi / 2, len(best))
+            chance_top += nearest_angle_errors(best.u, best.v, guess, good, NEAR_PX).tolist()
+        x, y = maps.transform.to_network(good.u, good.v)
+        size = maps.quality.shape[0]
+        rows = np.clip(np.rint(y).astype(int), 0, size - 1)
+        cols = np.clip(np.rint(x).astype(int), 0, size - 1)
+        predicted = maps.angle[rows, cols]
+        at_positives += nearest_angle_errors(good.u, good.v, predicted, good, NEAR_PX).tolist()
+        widths += width_errors(maps, rows, cols, good).tolist()
+        guess = rng.uniform(-np.pi / 2, np.pi / 2, len(good))
+        chance_at += nearest_angle_errors(good.u, good.v, guess, good, NEAR_PX).tolist()
+    return {
+        "top_peak": _spread(top),
+        "top_peak_random_angle": _spread(chance_top),
+        "at_successes": _spread(at_positives),
+        "at_successes_random_angle": _spread(chance_at),
+        "peaks": peaks,
+        "width_error_at_successes": {
+            "median": float(np.median(widths)) if widths else None,
+            "p90": float(np.percentile(widths, 90)) if widths else None,
+        },
+    }
+
+
+def label_ambiguity(data: str, scenes: int | None = None) -> dict[str, float]:
+    """Share of analytic successes with another success within 3 px whose closing axis differs
+    by more than 30 degrees: where one regressed angle per pixel has no right answer."""
+    dataset = open_dataset(data)
+    ambiguous = total = 0
+    for i in range(len(dataset) if scenes is None else min(scenes, len(dataset))):
+        sample = dataset[i]
+        if sample.dense_grasps is None:
+            continue
+        good = sample.dense_grasps[np.asarray(sample.dense_quality) > ROBUST_THRESHOLD]
+        d = np.hypot(good.u[:, None] - good.u[None], good.v[:, None] - good.v[None])
+        apart = angle_difference(good.angle[:, None], good.angle[None]) > np.deg2rad(30)
+        ambiguous += int(((d <= 3) & apart).any(axis=1).sum())
+        total += len(good)
+    return {"share": ambiguous / total if total else float("nan"), "successes": total}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--demo", help="a demo run's demo.json")
     parser.add_argument("--tag", default=DEFAULT_WEIGHTS)
     parser.add_argument("--markdown", action="store_true")
+    parser.add_argument(
+        "--data", action="append", default=[], metavar="NAME=DIR", help="scene folder for angles"
+    )
+    parser.add_argument("--scenes", type=int, help="at most this many scenes per folder")
     args = parser.parse_args()
     demo = json.loads(Path(args.demo).read_text()) if args.demo else None
     rows = {n: card_figures(n, args.tag) for n in EXPERTS}
     if demo:
         for n in EXPERTS:
             rows[n] |= demo_figures(n, demo)
+    for spec in args.data:
+        where, _, folder = spec.partition("=")
+        for n in GENERATIVE:
+            rows[n].setdefault("angles", {})[where] = angle_figures(
+                n, args.tag, folder, args.scenes
+            )
+        rows.setdefault("labels", {})[where] = {"ambiguity": label_ambiguity(folder, args.scenes)}
     if not args.markdown:
         print(json.dumps(rows, indent=1, sort_keys=True))
         return
@@ -85,7 +193,8 @@ def main() -> None:
           "(source) | AUC (source) | deployment test acc. / bal. acc. / AUC / ECE | "
           "own trials |")  # fmt: skip
     print("|---|---|---|---|---|---|---|")
-    for n, r in rows.items():
+    for n in EXPERTS:
+        r = rows[n]
         c = r["calibration"]
         dep = r.get("deployment")
         test = (f"{dep['accuracy']:.3f} / {dep['balanced_accuracy']:.3f} / {dep['auc']:.3f} / "

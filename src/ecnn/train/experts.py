@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -218,7 +219,8 @@ class Trainer:
         return outputs, target
 
     def train_epoch(self, epoch: int) -> list[float]:
-        """One pass over the training set; returns the global mean loss of every step."""
+        """One pass over the training set; returns the global mean loss of every step, and
+        adds the wall seconds spent making batches and in the network to :attr:`seconds`."""
         self.model.train()
         torch.manual_seed((self.config.seed * 1_000_003 + epoch * 1_009 + self.rank) % 2**31)
         order = np.random.default_rng([self.config.seed, epoch]).permutation(len(self.train_set))
@@ -236,13 +238,19 @@ class Trainer:
             mininterval=5.0,
             leave=False,
         )
+        self.seconds = {"data": 0.0, "network": 0.0}
         for positions in bar:
             mine = positions[self.rank :: self.world].tolist()
-            outputs, target = self._forward(self.train_set.batch(mine, epoch))
+            start = time.perf_counter()
+            batch = self.train_set.batch(mine, epoch)
+            made = time.perf_counter()
+            outputs, target = self._forward(batch)
             total = example_losses(self.loss, outputs, target).sum()
             self.optimizer.zero_grad(set_to_none=True)
             (total * self.world / len(positions)).backward()
             self.optimizer.step()
+            self.seconds["data"] += made - start
+            self.seconds["network"] += time.perf_counter() - made
             step = total.detach().double()
             if self.world > 1:
                 dist.all_reduce(step)
@@ -341,9 +349,12 @@ class Trainer:
             else:
                 state["bad_epochs"] += 1
             mean = float(np.mean(losses)) if losses else math.nan
+            spent = self.seconds["data"] + self.seconds["network"]
+            share = self.seconds["network"] / spent if spent > 0 else math.nan
             state["history"].append(
-                {"epoch": epoch + 1, "train_loss": mean, "step_losses": losses, **metrics}
-            )
+                {"epoch": epoch + 1, "train_loss": mean, "step_losses": losses, **metrics,
+                 "data_seconds": self.seconds["data"], "network_share": share}
+            )  # fmt: skip
             state["epoch"] = epoch + 1
             log.info("epoch %d: loss %.5f, validation %s", epoch + 1, mean, metrics)
             if self.rank == 0:

@@ -36,21 +36,29 @@ def readout_for(bins: int | None) -> MapReadout | AngleReadout:
     return MapReadout() if bins is None else AngleReadout(bins)
 
 
+def nearest_angle_errors(
+    u: np.ndarray, v: np.ndarray, angle: np.ndarray, truths: GraspBatch, near: float = NEAR
+) -> np.ndarray:
+    """Angle errors (radians) of angles at pixels ``(u, v)``: the smallest difference to a true
+    grasp centred within ``near`` pixels, else to the nearest true grasp (NaN without truths)."""
+    if len(u) == 0 or len(truths) == 0:
+        return np.full(len(u), np.nan)
+    distance = np.hypot(
+        np.asarray(u)[:, None] - truths.u[None], np.asarray(v)[:, None] - truths.v[None]
+    )
+    diff = angle_difference(np.asarray(angle)[:, None], truths.angle[None])
+    close = distance <= near
+    nearest = diff[np.arange(len(u)), distance.argmin(axis=1)]
+    return np.where(close.any(axis=1), np.where(close, diff, np.inf).min(axis=1), nearest)
+
+
 def angle_errors(maps: GraspMaps | AngleMaps, at: GraspBatch, truths: GraspBatch) -> np.ndarray:
     """Angle errors (radians) of the maps' angle at the centres of the grasps ``at`` (network
-    pixels): the smallest difference to a true grasp centred within :data:`NEAR` pixels of it,
-    else to the nearest true grasp (NaN without truths)."""
-    if len(at) == 0 or len(truths) == 0:
-        return np.full(len(at), np.nan)
+    pixels) against the true grasps (:func:`nearest_angle_errors`)."""
     size = maps.quality.shape[0]
     rows = np.clip(np.rint(at.v).astype(int), 0, size - 1)
     cols = np.clip(np.rint(at.u).astype(int), 0, size - 1)
-    predicted = maps.angle[rows, cols]
-    distance = np.hypot(at.u[:, None] - truths.u[None], at.v[:, None] - truths.v[None])
-    diff = angle_difference(predicted[:, None], truths.angle[None])
-    near = distance <= NEAR
-    nearest = diff[np.arange(len(at)), distance.argmin(axis=1)]
-    return np.where(near.any(axis=1), np.where(near, diff, np.inf).min(axis=1), nearest)
+    return nearest_angle_errors(at.u, at.v, maps.angle[rows, cols], truths)
 
 
 def map_validation(
