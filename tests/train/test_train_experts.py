@@ -18,7 +18,7 @@ from ecnn.train.checkpoint import load_checkpoint, save_checkpoint
 from ecnn.train.examples import MapExamples
 from ecnn.train.scenes import select_scenes
 from ecnn.train.targets import BACKGROUND_WEIGHT, WIDTH_SCALE, grasp_maps
-from ecnn.train.validate import auc, best_grasp, classifier_metrics
+from ecnn.train.validate import auc, classifier_metrics
 
 from conftest import make_scene, sha256
 
@@ -64,16 +64,6 @@ def test_grasp_maps_draw_the_centre_third():
     assert both[0, 20, 30] == 1
     empty = grasp_maps(np.zeros((0, 4, 2)), (8, 8))
     assert not empty[:5].any() and np.allclose(empty[5], BACKGROUND_WEIGHT)
-
-
-def test_best_grasp_reads_the_peak():
-    yy, xx = np.mgrid[:40, :50]
-    pos = np.exp(-((xx - 20) ** 2 + (yy - 30) ** 2) / 8.0)
-    angle = 0.3
-    maps = [pos, np.full_like(pos, np.cos(2 * angle)), np.full_like(pos, np.sin(2 * angle))]
-    g = best_grasp([*maps, np.full_like(pos, 0.2)])
-    assert (g.u[0], g.v[0]) == (20, 30)
-    assert g.angle[0] == pytest.approx(angle) and g.width[0] == pytest.approx(30.0)
 
 
 def test_auc_counts_ordered_pairs():
@@ -209,7 +199,7 @@ def test_grconvnet_starts_from_imported_weights(tmp_path, shared_data, capsys):
     assert train(*args, "--epochs", "1", "--init", str(imported), "--lr", "0", "--json") == 0
     card = card_of(capsys)
     options = {k: v for k, v in card["options"].items() if k != "calibration"}
-    assert options == {"channels": 16, "dropout": 0.1, "crop": 224, "roi": 0.4}
+    assert options == {"channels": 16, "dropout": 0.1, "crop": 224, "roi": 0.4, "bins": None}
     assert card["calibration"]["fitted"] == ("calibration" in card["options"])
     assert card["init"]["sha256"] == sha256(imported)
     # the imported card declares the published weights saw none of the simulator's objects
@@ -220,6 +210,20 @@ def test_grconvnet_starts_from_imported_weights(tmp_path, shared_data, capsys):
         torch.equal(start[k], v)
         for k, v in trained.items()
         if "running" not in k and "batches" not in k
+    )
+    # an angle-resolved head on the published trunk: the trunk starts as published
+    binned = tmp_path / "gr16.safetensors"
+    args = ["grconvnet", "--data", str(data), "--out", str(binned), "--val-fraction", "0.34"]
+    assert train(*args, "--epochs", "1", "--init", str(imported), "--bins", "16", "--lr", "0",
+                 "--json") == 0  # fmt: skip
+    card = card_of(capsys)
+    assert card["options"]["bins"] == 16 and card["hyperparameters"]["loss"] == "bins"
+    assert card["init"]["new_keys"] == ["bins_output.bias", "bins_output.weight"]
+    trained = create("grconvnet", weights=binned).module.state_dict()
+    assert all(
+        torch.equal(start[k], v)
+        for k, v in trained.items()
+        if not k.startswith("bins_output") and "running" not in k and "batches" not in k
     )
 
 

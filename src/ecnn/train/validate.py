@@ -6,29 +6,14 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch
-from scipy import ndimage
 
 from ecnn.experts.adapters import ImageTransform
 from ecnn.experts.angle_maps import AngleMaps, AngleReadout
 from ecnn.experts.maps import GraspMaps, MapReadout
 from ecnn.grasp import GraspBatch, angle_difference, matches
-from ecnn.train.targets import WIDTH_SCALE
 
 NEAR = 3.0
 """Pixels within which a true grasp counts as at the same place for the angle error."""
-
-
-def best_grasp(maps: Sequence[np.ndarray]) -> GraspBatch:
-    """The top grasp of one image's ``(pos, cos, sin, width)`` maps, each ``(H, W)``.
-
-    GG-CNN's read-out: Gaussian filter (σ=2) on the quality, its argmax, angle
-    ``atan2(sin, cos) / 2``, width ``× 150``, jaw half the width.
-    """
-    pos, cos, sin, width = (np.asarray(m, dtype=np.float64) for m in maps)
-    quality = ndimage.gaussian_filter(pos, 2.0)
-    v, u = np.unravel_index(int(np.argmax(quality)), quality.shape)
-    angle = np.arctan2(sin[v, u], cos[v, u]) / 2
-    return GraspBatch.create([u], [v], 0.0, width[v, u] * WIDTH_SCALE, angle, quality[v, u])
 
 
 def readout_for(bins: int | None) -> MapReadout | AngleReadout:
