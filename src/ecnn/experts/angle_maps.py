@@ -30,9 +30,9 @@ import numpy as np
 import torch
 from skimage.feature import peak_local_max
 
-from ecnn.experts.adapters import ImageTransform, NetworkInput
+from ecnn.experts.adapters import ImageTransform
 from ecnn.experts.calibration import Platt
-from ecnn.experts.maps import gaussian
+from ecnn.experts.maps import MapsReadout, gaussian, read_window
 from ecnn.grasp import GraspBatch, normalize_angle
 
 
@@ -83,7 +83,7 @@ class AngleMaps:
 
 
 @dataclass(frozen=True)
-class AngleReadout:
+class AngleReadout(MapsReadout):
     """Angle-resolved maps -> :class:`AngleMaps` -> one score per grasp, and peak proposals.
 
     ``width_tolerance`` is σw in natural-log units (None: no width factor); ``min_distance``
@@ -132,11 +132,7 @@ class AngleReadout:
             return np.zeros(0)
         size = maps.bins.shape[1]
         t = maps.transform
-        x, y = t.to_network(grasps.u, grasps.v)
-        inside = (x >= -0.5) & (x < size - 0.5) & (y >= -0.5) & (y < size - 0.5)
-        off = np.arange(-self.radius, self.radius + 1)
-        cols = np.clip(np.rint(x).astype(int)[:, None, None] + off[None, None, :], 0, size - 1)
-        rows = np.clip(np.rint(y).astype(int)[:, None, None] + off[None, :, None], 0, size - 1)
+        inside, rows, cols = read_window(t, grasps, size, self.radius)
         b0, b1, frac = bin_weights(grasps.angle, len(maps.bins))
         b0, b1, frac = b0[:, None, None], b1[:, None, None], frac[:, None, None]
         q = (1 - frac) * maps.bins[b0, rows, cols] + frac * maps.bins[b1, rows, cols]
@@ -174,13 +170,3 @@ class AngleReadout:
         width = maps.widths[best, r, c]
         net = GraspBatch.create(c, r, 0.0, width, normalize_angle(angle), quality[r, c])
         return maps.transform.grasps_to_observation(net)
-
-    def __call__(
-        self,
-        outputs: tuple[torch.Tensor, ...],
-        network_input: NetworkInput,
-        grasps: Sequence[GraspBatch],
-    ) -> list[np.ndarray]:
-        """One score array per observation."""
-        maps = self.maps(outputs, network_input.context)
-        return [self.read(m, g) for m, g in zip(maps, grasps, strict=True)]

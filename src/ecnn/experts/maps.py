@@ -44,6 +44,41 @@ def gaussian(image: np.ndarray, sigma: float) -> np.ndarray:
     return cv2.GaussianBlur(image, (k, k), sigma, borderType=cv2.BORDER_REPLICATE)
 
 
+def read_window(
+    transform: ImageTransform, grasps: GraspBatch, size: int, radius: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where grasps (observation pixels) fall on ``(size, size)`` maps: whether each centre is
+    inside, and the rows and columns ``(N, 2r+1, 2r+1)`` of the square window around it."""
+    x, y = transform.to_network(grasps.u, grasps.v)
+    inside = (x >= -0.5) & (x < size - 0.5) & (y >= -0.5) & (y < size - 0.5)
+    off = np.arange(-radius, radius + 1)
+    cols = np.clip(np.rint(x).astype(int)[:, None, None] + off[None, None, :], 0, size - 1)
+    rows = np.clip(np.rint(y).astype(int)[:, None, None] + off[None, :, None], 0, size - 1)
+    return inside, rows, cols
+
+
+class MapsReadout:
+    """What the generative read-outs share: scoring = post-process the maps, then read them."""
+
+    def maps(self, outputs: tuple[torch.Tensor, ...], transforms: Sequence[ImageTransform]) -> list:
+        """Post-processed maps of each observation (one per transform)."""
+        raise NotImplementedError
+
+    def read(self, maps: Any, grasps: GraspBatch) -> np.ndarray:
+        """Scores of grasps (observation pixels) on one observation's maps."""
+        raise NotImplementedError
+
+    def __call__(
+        self,
+        outputs: tuple[torch.Tensor, ...],
+        network_input: NetworkInput,
+        grasps: Sequence[GraspBatch],
+    ) -> list[np.ndarray]:
+        """One score array per observation."""
+        maps = self.maps(outputs, network_input.context)
+        return [self.read(m, g) for m, g in zip(maps, grasps, strict=True)]
+
+
 @dataclass
 class GraspMaps:
     """Post-processed maps of one observation in network-input pixels, with the transform that
@@ -57,7 +92,7 @@ class GraspMaps:
 
 
 @dataclass(frozen=True)
-class MapReadout:
+class MapReadout(MapsReadout):
     """Generative maps -> :class:`GraspMaps` -> one score per grasp, and peak proposals.
 
     ``angle_tolerance`` is σa in degrees, ``width_tolerance`` σw in natural-log units;
@@ -105,11 +140,7 @@ class MapReadout:
             return np.zeros(0)
         size = maps.quality.shape[0]
         t = maps.transform
-        x, y = t.to_network(grasps.u, grasps.v)
-        inside = (x >= -0.5) & (x < size - 0.5) & (y >= -0.5) & (y < size - 0.5)
-        off = np.arange(-self.radius, self.radius + 1)
-        cols = np.clip(np.rint(x).astype(int)[:, None, None] + off[None, None, :], 0, size - 1)
-        rows = np.clip(np.rint(y).astype(int)[:, None, None] + off[None, :, None], 0, size - 1)
+        inside, rows, cols = read_window(t, grasps, size, self.radius)
         q = maps.quality[rows, cols].astype(np.float64)
         da = angle_difference(grasps.angle[:, None, None], maps.angle[rows, cols])
         sigma_a = np.deg2rad(self.angle_tolerance)
@@ -134,13 +165,3 @@ class MapReadout:
         r, c = rc[:, 0], rc[:, 1]
         net = GraspBatch.create(c, r, 0.0, maps.width[r, c], maps.angle[r, c], maps.quality[r, c])
         return maps.transform.grasps_to_observation(net)
-
-    def __call__(
-        self,
-        outputs: tuple[torch.Tensor, ...],
-        network_input: NetworkInput,
-        grasps: Sequence[GraspBatch],
-    ) -> list[np.ndarray]:
-        """One score array per observation."""
-        maps = self.maps(outputs, network_input.context)
-        return [self.read(m, g) for m, g in zip(maps, grasps, strict=True)]

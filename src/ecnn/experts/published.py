@@ -87,15 +87,20 @@ def _architecture_limit(source: Path) -> Limit:
     return limit
 
 
+def check_finite(tensors: dict[str, torch.Tensor], source: Path) -> None:
+    """Raise WeightsError naming the first tensor that holds NaN or infinite weights."""
+    for key, t in tensors.items():
+        if t.is_floating_point() and not np.isfinite(t.numpy()).all():
+            raise WeightsError(f"{source}: {key} holds NaN or infinite weights")
+
+
 def read_grconvnet(path: str | Path) -> PublishedGRConvNet:
     """Read the published GR-ConvNet v3 pickle safely (see the module docstring)."""
     source = Path(path)
     data = read_bytes(source)
     model = parse_torch_pickle(data, source, _architecture_limit(source))
     tensors = state_dict(model)
-    for key, t in tensors.items():
-        if t.is_floating_point() and not np.isfinite(t.numpy()).all():
-            raise WeightsError(f"{source}: {key} holds NaN or infinite weights")
+    check_finite(tensors, source)
     return PublishedGRConvNet(
         state_dict=tensors,
         **_hyperparameters(model, source),
@@ -153,7 +158,5 @@ def read_state_dict(path: str | Path, network: str) -> PublishedStateDict:
     source = Path(path)
     data = read_bytes(source)
     tensors = dict(parse_torch_pickle(data, source, _state_dict_limit(network, source)))
-    for key, t in tensors.items():
-        if t.is_floating_point() and not np.isfinite(t.numpy()).all():
-            raise WeightsError(f"{source}: {key} holds NaN or infinite weights")
+    check_finite(tensors, source)
     return PublishedStateDict(tensors, network, hashlib.sha256(data).hexdigest(), source.name)

@@ -236,28 +236,21 @@ def _config(arch: str, in_channels: int, bins: int | None, **more: Any) -> dict[
     return {"arch": arch, "in_channels": in_channels, **more, **head}
 
 
-def _ggcnn(
-    crop: int | None = None,
-    invalid_depth: str = "inpaint",
-    roi: float | None = None,
-    calibration: Sequence[float] | None = None,
-    bins: int | None = ANGLE_BINS,
-) -> Expert:
-    config = _config("ggcnn", 1, bins)
-    net = GGCNN(1, bins)
-    return _generative("ggcnn", net, "depth", 300, crop, invalid_depth, roi, calibration, config)
+def _depth_network(name: str, network: type[nn.Module]) -> Factory:
+    """The factory of a GG-CNN-family expert on depth (``ggcnn``, ``ggcnn2``)."""
 
+    def factory(
+        crop: int | None = None,
+        invalid_depth: str = "inpaint",
+        roi: float | None = None,
+        calibration: Sequence[float] | None = None,
+        bins: int | None = ANGLE_BINS,
+    ) -> Expert:
+        config = _config(name, 1, bins)
+        net = network(1, bins)
+        return _generative(name, net, "depth", 300, crop, invalid_depth, roi, calibration, config)
 
-def _ggcnn2(
-    crop: int | None = None,
-    invalid_depth: str = "inpaint",
-    roi: float | None = None,
-    calibration: Sequence[float] | None = None,
-    bins: int | None = ANGLE_BINS,
-) -> Expert:
-    config = _config("ggcnn2", 1, bins)
-    net = GGCNN2(1, bins)
-    return _generative("ggcnn2", net, "depth", 300, crop, invalid_depth, roi, calibration, config)
+    return factory
 
 
 def _ggcnn_rgb(
@@ -297,8 +290,18 @@ def _gqcnn(crop: int = 96, calibration: Sequence[float] | None = None, **adapter
     )
 
 
-register("ggcnn", _ggcnn, inputs="depth", description="GG-CNN on depth (Morrison et al. 2018)")
-register("ggcnn2", _ggcnn2, inputs="depth", description="GG-CNN2 on depth (Morrison et al. 2019)")
+register(
+    "ggcnn",
+    _depth_network("ggcnn", GGCNN),
+    inputs="depth",
+    description="GG-CNN on depth (Morrison et al. 2018)",
+)
+register(
+    "ggcnn2",
+    _depth_network("ggcnn2", GGCNN2),
+    inputs="depth",
+    description="GG-CNN2 on depth (Morrison et al. 2019)",
+)
 register("ggcnn-rgb", _ggcnn_rgb, inputs="rgb", description="GG-CNN on RGB")
 register("gqcnn", _gqcnn, inputs="depth", description="GQ-CNN 4.0-PJ-style grasp classifier")
 register("grconvnet", _grconvnet, inputs="rgbd", description="GR-ConvNet v3 on RGB-D (2020)")

@@ -1,0 +1,40 @@
+"""The angle-resolved read-out: bins, interpolation, peaks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ecnn.experts.adapters import ImageTransform
+from ecnn.experts.angle_maps import AngleMaps, AngleReadout, bin_centres, bin_weights
+from ecnn.grasp import GraspBatch
+
+K = 16
+
+
+def test_bin_weights_interpolate_between_the_two_nearest_centres():
+    centres = bin_centres(K)
+    b0, b1, t = bin_weights(centres, K)
+    assert (b0 == np.arange(K)).all() and np.allclose(t, 0)
+    mid = centres[3] + math.pi / K / 2
+    b0, b1, t = bin_weights(np.array([mid, mid + math.pi]), K)  # a turn by pi is the same grasp
+    assert (b0 == 3).all() and (b1 == 4).all() and np.allclose(t, 0.5)
+    b0, b1, t = bin_weights(np.array([math.pi / 2 - 1e-3]), K)  # wraps around
+    assert b0[0] == K - 1 and b1[0] == 0
+
+
+def test_angle_readout_reads_the_bin_of_the_candidate():
+    bins = np.zeros((K, 60, 60), np.float32)
+    bins[5, 30, 30] = 0.9
+    maps = AngleMaps(bins, np.full((K, 60, 60), 30.0, np.float32), ImageTransform(0, 0, 60, 60))
+    readout = AngleReadout(K, radius=0)
+    centres = bin_centres(K)
+    g = GraspBatch.create(
+        [30, 30, 30], [30, 30, 30], 0.5, 30, [centres[5], centres[9], centres[5] + math.pi / K / 2]
+    )
+    q = readout.read(maps, g)
+    assert q[0] == pytest.approx(0.9) and q[1] == 0 and q[2] == pytest.approx(0.45)
+    top = readout.peaks(maps, 1)
+    assert len(top) == 1 and abs(top.angle[0] - centres[5]) < 1e-6 and top.u[0] == 30
