@@ -65,13 +65,15 @@ COMBINERS = (
 
 @dataclass(frozen=True)
 class Domain:
-    """Where the gate-train and test grasps come from: sensor model, appearance, robot."""
+    """Where the gate-train and test grasps come from: sensor model, appearance, robot and the
+    scenes' materials and light (``conditions``, :mod:`ecnn.sim.conditions`)."""
 
     name: str
     sensor: str
     appearance: str
     robot: str
     description: str
+    conditions: str = "opaque"
 
 
 @dataclass(frozen=True)
@@ -93,14 +95,19 @@ FULL = DemoSize(150, 120, 16, 40, 1000, "trial", 9, 6, (100, 80))
 QUICK = DemoSize(16, 12, 12, 3, 100, "cube,duck", 1, 1, (10, 8))
 
 
-def domains(sensor: str = "realsense", appearance: str = "default") -> tuple[Domain, Domain]:
-    """The deployment domain (``sensor``, ``appearance``, Panda-arm labels) and the control."""
+def domains(
+    sensor: str = "realsense", appearance: str = "default", conditions: str = "opaque"
+) -> tuple[Domain, Domain]:
+    """The deployment domain (``sensor``, ``appearance``, ``conditions``, Panda-arm labels) and
+    the control."""
     deployment = Domain(
         "deployment",
         sensor,
         appearance,
         "arm",
-        f"{sensor} depth sensor, {appearance} appearance, labels from the 7-DoF Panda arm",
+        f"{sensor} depth sensor, {appearance} appearance, {conditions} conditions, labels from "
+        "the 7-DoF Panda arm",
+        conditions,
     )
     control = Domain(
         "control", "clean", "default", "hand", "clean depth, labels from the floating Panda hand"
@@ -173,7 +180,11 @@ def run_domain(
     fine_tune: bool,
 ) -> dict[str, Any]:
     """Data, cache, combiners, (fine-tuned baseline) and evaluation of one domain."""
-    camera = SceneConfig(sensor=sensor_model(domain.sensor), appearance=domain.appearance)
+    camera = SceneConfig(
+        sensor=sensor_model(domain.sensor),
+        appearance=domain.appearance,
+        conditions=domain.conditions,
+    )
     data = {"gate-train": out / "data" / "gate-train", "test": out / "data" / "test"}
     generated = {}
     for k, (objects, folder) in enumerate(data.items()):
@@ -236,10 +247,12 @@ def run_demo(
     workers: int = 2,
     sensor: str = "realsense",
     appearance: str = "default",
+    conditions: str = "opaque",
 ) -> dict[str, Any]:
     """Run every step into ``out``; returns both domains' evaluations, the trials, timings.
 
-    ``sensor`` and ``appearance`` set the deployment domain's camera (data and trials).
+    ``sensor``, ``appearance`` and ``conditions`` set the deployment domain's camera and
+    scenes (data and trials).
     """
     size = QUICK if quick else FULL
     out = Path(out)
@@ -253,7 +266,7 @@ def run_demo(
         log.info("demo: %s done in %.1f s", name, timings[name])
         t0 = time.perf_counter()
 
-    deployment, control = domains(sensor, appearance)
+    deployment, control = domains(sensor, appearance, conditions)
     experts = _experts()
     main = run_domain(
         out / "deployment",
@@ -302,6 +315,7 @@ def run_demo(
             robot="panda",
             sensor=deployment.sensor,
             appearance=deployment.appearance,
+            conditions=deployment.conditions,
         ),
         lambda jobs: tqdm(jobs, desc="trials", unit="scene", disable=None),
         chosen=chosen if picked_on_validation else None,

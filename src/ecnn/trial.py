@@ -51,6 +51,7 @@ class TrialSettings:
     proposals: int = 5
     sensor: str = "clean"
     appearance: str = "default"
+    conditions: str = "opaque"
 
 
 def policy_scorers(
@@ -91,7 +92,11 @@ def run_trials(
     if settings.poses < 1 or settings.repeats < 1:
         raise ConfigError("--poses and --repeats must be >= 1")
     scorers = policy_scorers(ensembles, policies)
-    config = SceneConfig(sensor=sensor_model(settings.sensor), appearance=settings.appearance)
+    config = SceneConfig(
+        sensor=sensor_model(settings.sensor),
+        appearance=settings.appearance,
+        conditions=settings.conditions,
+    )
     objects = parse_objects(settings.objects)
     base = ensembles[0]
     jobs = [(o, p) for o in range(len(objects)) for p in range(settings.poses * settings.repeats)]

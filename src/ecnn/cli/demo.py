@@ -20,6 +20,7 @@ def _demo(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         workers=args.workers,
         sensor=args.sensor,
         appearance=args.appearance,
+        conditions=args.conditions,
     )
     text = (
         f"{summary_text(result)}\n\nreport: {args.out}/report.md, {args.out}/report.html "

@@ -13,7 +13,9 @@ def _generate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     from ecnn.sim.scene import SceneConfig
     from ecnn.sim.sensors import sensor_model
 
-    scene = SceneConfig(sensor=sensor_model(args.sensor), appearance=args.appearance)
+    scene = SceneConfig(
+        sensor=sensor_model(args.sensor), appearance=args.appearance, conditions=args.conditions
+    )
     summary = generate(
         args.out,
         args.objects,
@@ -37,7 +39,9 @@ def _generate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         f"random {pct(summary['success_rate_random'])}; invalid {pct(summary['invalid'])}\n"
         f"dense analytic: {summary['dense_grasps']} grasps, "
         f"positive {pct(summary['dense_positive_rate'])}\n"
-        f"{summary['scenes_new']} new scenes in {summary['wall_s']:.1f} s"
+        f"conditions {summary['conditions']}: "
+        + ", ".join(f"{k} {n}" for k, n in summary["condition_scenes"].items())
+        + f"\n{summary['scenes_new']} new scenes in {summary['wall_s']:.1f} s"
     )
     return summary, text
 
@@ -87,7 +91,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def add_sensor_arguments(p: argparse.ArgumentParser) -> None:
-    """Add ``--sensor`` and ``--appearance`` (the simulator's camera) to a command."""
+    """Add ``--sensor``, ``--appearance`` and ``--conditions`` (the simulator's camera and the
+    scene's materials and light) to a command."""
     p.add_argument(
         "--sensor",
         default="clean",
@@ -102,4 +107,13 @@ def add_sensor_arguments(p: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help="light and colour randomisation: default, or strong (light of any direction, colour "
         "and intensity, shadows, random table and object textures)",
+    )
+    p.add_argument(
+        "--conditions",
+        default="opaque",
+        metavar="SPEC",
+        help="materials and light per scene (ecnn.sim.conditions): mixed (a third opaque, a third "
+        "depth-hostile: transparent, translucent, black, mirror; a third RGB-hostile: dim, "
+        "coloured, harsh light, textured table), one of those names, or a comma-separated list "
+        "of them (drawn uniformly); default opaque",
     )

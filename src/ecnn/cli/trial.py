@@ -46,6 +46,7 @@ def _trial(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         args.candidates,
         sensor=args.sensor,
         appearance=args.appearance,
+        conditions=args.conditions,
     )
     result = run_trials(
         ensembles,

@@ -14,7 +14,9 @@ successes and failures are also stored as rectangles (``positives``/``negatives`
 ``dense`` > 0 a scene also carries that many dense candidates (``dense_grasps``) with their robust
 analytic quality (``dense_quality``, :mod:`ecnn.sim.dense`). The RGB and depth are what the sensor
 model reports; candidates are sampled, and every analytic quality computed, on the clean render's
-depth (the true geometry), so they are the same whatever the sensor and appearance.
+depth (the true geometry), so they are the same whatever the sensor, appearance and condition
+(materials and light, :mod:`ecnn.sim.conditions`, drawn per scene and recorded in
+``meta["condition"]``).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import signal
 import socket
 import sys
 import time
+from collections import Counter
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -85,6 +88,7 @@ class Job:
             "robot": self.robot,
             "sensor": "none" if sensor is None else sensor.name,
             "appearance": self.scene.appearance,
+            "conditions": self.scene.conditions,
             "dense": self.dense,
             "labels": self.labels(),
             "scene": self.scene.to_dict(),
@@ -204,9 +208,9 @@ def _check_reachable(address: str) -> None:
 
 
 # --- the job ---------------------------------------------------------------------------------
-Tally = tuple[np.ndarray, np.ndarray, int, int, np.ndarray]
-"""What the summary needs of a scene: labels, sampler codes, re-drops, objects replaced and the
-dense analytic labels."""
+Tally = tuple[np.ndarray, np.ndarray, int, int, np.ndarray, str]
+"""What the summary needs of a scene: labels, sampler codes, re-drops, objects replaced, the
+dense analytic labels and the condition."""
 
 
 def _tally(sample: Sample) -> Tally:
@@ -218,6 +222,7 @@ def _tally(sample: Sample) -> Tally:
         int(meta.get("redraws", 0)),
         len(meta.get("unsettled_objects", [])),
         analytic_label(dense),
+        sample.condition,
     )
 
 
@@ -239,6 +244,7 @@ def _rates(tallies: Sequence[Tally]) -> dict[str, Any]:
         "objects_replaced": sum(t[3] for t in tallies),
         "dense_grasps": len(dense),
         "dense_positive_rate": float(dense.mean()) if len(dense) else None,
+        "condition_scenes": dict(Counter(t[5] for t in tallies).most_common()),
     }
 
 
@@ -258,8 +264,8 @@ def generate(
 ) -> dict[str, Any]:
     """Generate (or continue) a dataset of ``scenes`` scenes in ``out``; returns a summary.
 
-    ``scene`` holds the sensor model and appearance; ``dense`` is the number of dense analytic
-    candidates per scene (0: none).
+    ``scene`` holds the sensor model, appearance and conditions; ``dense`` is the number of
+    dense analytic candidates per scene (0: none).
 
     The summary's rates are over all trials of the dataset's first ``scenes`` scenes (invalid
     trials count as not successful); ``trials_per_s`` and ``wall_s`` are of this run only.
@@ -334,6 +340,7 @@ def generate(
         "robot": robot,
         "sensor": job.meta(objects)["sensor"],
         "appearance": job.scene.appearance,
+        "conditions": job.scene.conditions,
         "dense": job.dense,
         "labels": job.labels(),
     }

@@ -8,6 +8,9 @@ buffer. The optional sensor model (:mod:`ecnn.sim.sensors`: ``clean`` fills its 
 ``realsense`` leaves them as 0) turns the clean render into sensed images; lights, table and
 object colours are randomised for RGB (``appearance``: ``default``, or ``strong`` for wide light
 direction, colour and intensity, shadows and random textures on the table and the object).
+A condition (:mod:`ecnn.sim.conditions`: materials and light, ``conditions`` spec) drawn per
+scene changes what the cameras report, never the physics: a second render without the object
+(the object's visual made fully transparent) gives what see-through objects show and hide.
 ``save``/``restore`` let one rendered scene serve many grasp trials.
 """
 
@@ -24,6 +27,8 @@ import pybullet as p
 from ecnn.camera import Camera
 from ecnn.data.sample import Sample
 from ecnn.errors import ConfigError, EcnnError
+from ecnn.sim import conditions
+from ecnn.sim.materials import View
 from ecnn.sim.objects import ObjectSpec, data_path
 from ecnn.sim.sensors import Sensor, SensorModel
 
@@ -58,10 +63,13 @@ class SceneConfig:
     sensor: Sensor | None = field(default_factory=SensorModel)
     appearance: str = "default"
     """Randomisation range of lights and colours: one of :data:`APPEARANCES`."""
+    conditions: str = "opaque"
+    """Materials and light drawn per scene (:mod:`ecnn.sim.conditions`): ``mixed`` or names."""
 
     def __post_init__(self) -> None:
         if self.appearance not in APPEARANCES:
             raise ConfigError(f"--appearance must be one of {APPEARANCES}, got {self.appearance!r}")
+        conditions.condition_names(self.conditions)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly settings (recorded in the dataset meta)."""
@@ -250,21 +258,51 @@ class SimScene:
         """Render a (randomised, sensed) view of ``obj``: a Sample without grasps yet."""
         return self.observe_with_truth(obj, rng)[0]
 
+    def _clean_view(self, obj: DroppedObject, light: dict[str, Any] | None, present: bool) -> View:
+        """The clean render as a :class:`View`; ``present=False``: without the object (made
+        fully transparent for the render: its visual only, the physics never sees it)."""
+        c = self.client
+        shapes = [] if present else p.getVisualShapeData(obj.body, physicsClientId=c)
+        for shape in shapes:
+            hidden = [*shape[7][:3], 0.0]
+            p.changeVisualShape(obj.body, shape[1], rgbaColor=hidden, physicsClientId=c)
+        rgb, depth, seg = self.render(light)
+        for shape in shapes:
+            p.changeVisualShape(obj.body, shape[1], rgbaColor=shape[7], physicsClientId=c)
+        towards = np.asarray((light or {}).get("lightDirection", (0.0, 0.0, 1.0)), np.float64)
+        return View(rgb, depth, seg, obj.body, self.camera, towards / np.linalg.norm(towards))
+
     def observe_with_truth(
         self, obj: DroppedObject, rng: np.random.Generator
     ) -> tuple[Sample, np.ndarray]:
         """:meth:`observe`, and the clean depth (the true geometry) of the same view.
 
-        The appearance and the sensor draw from generators spawned off ``rng``, so what ``rng``
-        gives afterwards (the candidate grasps) does not depend on the appearance or the sensor.
+        The appearance, the sensor and the condition draw from generators spawned off ``rng``,
+        so what ``rng`` gives afterwards (the candidate grasps) does not depend on them.
         """
         cfg = self.config
-        look, sense = rng.spawn(2)
+        look, sense, world = rng.spawn(3)
+        condition = conditions.draw_condition(cfg.conditions, world)
         settings = self.randomize(obj, look) if cfg.randomize else {}
-        rgb, depth, seg = self.render(settings.get("light"))
-        clean = depth
-        if cfg.sensor is not None:
-            rgb, depth = cfg.sensor.sense(rgb, depth, seg, self.camera, sense)
+        painted = conditions.paint(condition, world)
+        if painted is not None:
+            p.changeVisualShape(
+                obj.body, -1, rgbaColor=painted, textureUniqueId=-1, physicsClientId=self.client
+            )
+            settings["object_rgba"] = painted
+        view = self._clean_view(obj, settings.get("light"), present=True)
+        rgb, depth, found = conditions.sense(
+            condition,
+            view,
+            lambda: self._clean_view(obj, settings.get("light"), present=False),
+            view.seg == self.table,
+            cfg.sensor,
+            sense,
+            world,
+        )
+        seg, clean = view.seg, view.depth
+        if found:
+            settings["condition"] = found
         meta = {
             "object": {
                 "id": obj.spec.object_id,
@@ -277,6 +315,7 @@ class SimScene:
             "render": settings,
             "sensor": "none" if cfg.sensor is None else cfg.sensor.name,
             "appearance": cfg.appearance if cfg.randomize else "none",
+            "condition": condition,
         }
         sample = Sample(
             rgb=rgb,

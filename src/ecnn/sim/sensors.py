@@ -62,8 +62,11 @@ class SensorModel:
     rgb_noise: float = 2.0
     """Standard deviation of RGB pixel noise (0-255 scale)."""
 
-    def depth(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """A sensed copy of a clean metric depth image: noisy, with holes filled."""
+    def depth(
+        self, depth: np.ndarray, rng: np.random.Generator, no_return: np.ndarray | None = None
+    ) -> np.ndarray:
+        """A sensed copy of a clean metric depth image: noisy, with holes (and the pixels that
+        return nothing, ``no_return``) filled from the nearest reading."""
         h, w = depth.shape
         out = depth + rng.normal(0.0, self.noise_m, depth.shape)
         jump = np.maximum(
@@ -76,6 +79,8 @@ class SensorModel:
             cy, cx = rng.uniform(0, h), rng.uniform(0, w)
             ry, rx = rng.uniform(*self.hole_radius_px, size=2)
             lost |= ((yy - cy) / ry) ** 2 + ((xx - cx) / rx) ** 2 <= 1.0
+        if no_return is not None:
+            lost |= no_return
         if lost.all():
             return depth.astype(np.float32)
         _, (iy, ix) = ndimage.distance_transform_edt(lost, return_indices=True)
@@ -92,9 +97,11 @@ class SensorModel:
         seg: np.ndarray,
         camera: Camera,
         rng: np.random.Generator,
+        no_return: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The sensed ``(rgb, depth)`` of a clean render."""
-        return self.rgb(rgb, rng), self.depth(depth, rng)
+        """The sensed ``(rgb, depth)`` of a clean render; ``no_return``: pixels the surface
+        returns no depth from (a material, :mod:`ecnn.sim.conditions`)."""
+        return self.rgb(rgb, rng), self.depth(depth, rng, no_return)
 
 
 @dataclass(frozen=True)
@@ -157,10 +164,12 @@ class StereoSensor:
         seg: np.ndarray | None,
         camera: Camera,
         rng: np.random.Generator,
+        no_return: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The sensed ``(rgb, depth)`` of a clean render; depth 0 where there is no reading.
 
-        ``seg`` is the segmentation (body id per pixel), for edges and dark surfaces.
+        ``seg`` is the segmentation (body id per pixel), for edges and dark surfaces;
+        ``no_return``: pixels the surface returns no depth from (:mod:`ecnn.sim.conditions`).
         """
         z = np.asarray(depth, np.float64)
         edges = depth_edges(z, self.edge_jump_m)
@@ -180,6 +189,8 @@ class StereoSensor:
         lost |= self.dark(luma, seg) & (draw < self.dark_dropout)
         lost |= (luma >= self.shiny_luma) & (draw < self.shiny_dropout)
         lost |= out < self.min_range_m
+        if no_return is not None:
+            lost |= no_return
         out[lost] = 0.0
         return _rgb_noise(rgb, self.rgb_noise, rng), out.astype(np.float32)
 
