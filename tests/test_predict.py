@@ -81,3 +81,23 @@ def test_bad_input(tmp_path, capsys):
     obs = load_observation(tmp_path / "r.png", tmp_path / "d.tiff", None)
     with pytest.raises(ConfigError, match="no camera preset"):
         predict(obs, create("gqcnn"))
+
+
+def test_predict_grasps_the_transparent_example(capsys):
+    """``examples/transparent`` (scripts/transparent-example.py): the depth misses most of the
+    object, and the best grasp still lies on it (the box the generating script recorded)."""
+    from ecnn.cli import main
+    from ecnn.fileio import read_json
+
+    from conftest import ROOT
+
+    ex = ROOT / "examples" / "transparent"
+    scene = read_json(ex / "scene.json")
+    assert scene["condition"] == "transparent" and scene["object_pixels_without_depth"] > 0.6
+    args = ["--rgb", ex / "rgb.png", "--depth", ex / "depth.png"]
+    args += ["--camera", ex / "camera_info.yaml"]
+    assert main(["predict", *map(str, args), "--top", "3", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    left, top, right, bottom = scene["object_box_px"]
+    best = doc["grasps"][0]
+    assert left <= best["u"] <= right and top <= best["v"] <= bottom

@@ -172,3 +172,59 @@ def test_cli_passes_the_sensor_through(command, tmp_path, capsys):
     args = [command, "--sensor", "kinect"] + (["--out", str(tmp_path)] if command == "demo" else [])
     assert main(args) == 2
     assert "kinect" in capsys.readouterr().err
+
+
+def test_trials_report_every_row_per_condition(ensembles):
+    from conftest import schema_validator
+
+    settings = TrialSettings(
+        objects="sphere",
+        poses=4,
+        seed=2,
+        robot="hand",
+        candidates=16,
+        sensor="realsense",
+        conditions="opaque,transparent",
+    )
+    out = run_trials(ensembles, ["ggcnn", "gqcnn", "average"], settings)
+    schema_validator("trial").validate(json.loads(json.dumps(out)))
+    drawn = [s["condition"] for s in out["scenes"]]
+    assert set(drawn) == {"opaque", "transparent"} == set(out["by_condition"])
+    assert all(t["condition"] == drawn[t["pose"]] for t in out["trials"])
+    for p, row in out["policies"].items():
+        parts = [c["policies"][p] for c in out["by_condition"].values()]
+        assert sum(r["success"] for r in parts) == row["success"]
+        assert sum(r["trials"] for r in parts) == row["trials"] == 4
+    for c, row in out["by_condition"].items():
+        assert row["scenes"] == drawn.count(c)
+        here = [s for s in out["scenes"] if s["condition"] == c]
+        assert row["no_candidate_on_object"]["union"] == sum(
+            s["on_object"]["union"] == 0 for s in here
+        )
+        assert "mcnemar_vs_best_expert" in row["policies"]["average"]
+    for s in out["scenes"]:
+        n, on = s["candidates"], s["on_object"]
+        assert n["union"] == n["depth_sampler"] + n["rgb_edge"] + n["proposals"]
+        assert on["union"] == on["depth_sampler"] + on["rgb_edge"] + on["proposals"]
+        assert all(0 <= on[k] <= n[k] for k in n)
+    total = {k: sum(r["no_candidate_on_object"][k] for r in out["by_condition"].values())
+             for k in out["no_candidate_on_object"]}  # fmt: skip
+    assert total == out["no_candidate_on_object"]
+    text = markdown(out)
+    assert "Per condition" in text and "| transparent |" in text and "| opaque |" in text
+    one = run_trials(ensembles, ["ggcnn"], TrialSettings(objects="sphere", poses=1, robot="hand"))
+    assert list(one["by_condition"]) == ["opaque"] and "Per condition" not in markdown(one)
+
+
+def test_colour_edge_candidates_join_where_the_depth_has_no_reading(ensembles):
+    base = {"objects": "sphere", "poses": 1, "seed": 2, "robot": "hand", "candidates": 16}
+    glass = {"sensor": "realsense", "conditions": "transparent"}
+    on = run_trials(ensembles, ["ggcnn"], TrialSettings(**base, **glass, rgb_candidates=8))
+    off = run_trials(ensembles, ["ggcnn"], TrialSettings(**base, **glass, rgb_candidates=0))
+    clean = run_trials(ensembles, ["ggcnn"], TrialSettings(**base, rgb_candidates=8))
+    assert 0 < on["scenes"][0]["candidates"]["rgb_edge"] <= 8
+    assert off["scenes"][0]["candidates"]["rgb_edge"] == 0
+    assert clean["scenes"][0]["candidates"]["rgb_edge"] == 0  # holes filled: depth everywhere
+    assert on["scenes"][0]["candidates"]["depth_sampler"] == 16
+    depth = [r["scenes"][0]["on_object"]["depth_sampler"] for r in (on, off)]
+    assert depth[0] == depth[1]

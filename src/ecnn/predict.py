@@ -1,5 +1,6 @@
-"""The best grasps on one RGB-D image: candidates from the antipodal sampler plus generative
-proposals, scored by an ensemble or a single expert; image pixels and, given a camera, gripper
+"""The best grasps on one RGB-D image: candidates from the depth antipodal sampler, the
+colour-edge sampler (objects the depth misses) and the generative proposals, scored by an
+ensemble or a single expert; image pixels and, given a camera, gripper
 poses in the robot's base frame (:mod:`ecnn.robot`)."""
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from ecnn.experts.base import Expert, GenerativeExpert
 from ecnn.fileio import atomic_path
 from ecnn.grasp import GraspBatch
 from ecnn.robot import robot_grasps
-from ecnn.sim.sampler import place_grasps, sample_grasps
+from ecnn.sim.rgb_sampler import RGB_CANDIDATES, sample_with_rgb
+from ecnn.sim.sampler import place_grasps
 
 PRESET_BY_SIZE = {(300, 300): "sim", (480, 640): "realsense"}
 
@@ -74,7 +76,8 @@ def load_observation(
     names: tuple[str, str] | None = None,
 ) -> Sample:
     """An observation from an RGB file and a depth file (see :func:`read_depth` for units),
-    undistorted when the camera has lens distortion; holes are inpainted.
+    undistorted when the camera has lens distortion; holes are inpainted (``meta["no_depth"]``:
+    the pixels that had no reading, where the colour-edge sampler looks).
 
     ``extrinsics`` (camera-to-base) replaces the camera's own; ``names`` are what to call byte
     inputs in errors.
@@ -101,10 +104,11 @@ def load_observation(
         cam = info.camera
     elif extrinsics is not None:
         raise ConfigError("--extrinsics needs --camera (the intrinsics of the image)")
+    no_depth = ~np.isfinite(d) | (d <= 0)
     d = fill_invalid_depth(d, source=str(where or ""))
     check_images(image, d, source=where)
     stem = Path(rgb_name or (rgb if not isinstance(rgb, bytes) else "upload")).stem
-    return Sample(image, d, stem, camera=cam, meta={"frame": frame})
+    return Sample(image, d, stem, camera=cam, meta={"frame": frame, "no_depth": no_depth})
 
 
 def load_scorer(
@@ -134,12 +138,23 @@ def predict(
     candidates: int = 200,
     proposals: int = 5,
     seed: int = 0,
+    rgb_candidates: int = RGB_CANDIDATES,
 ) -> Prediction:
-    """Sample candidates, add generative proposals, score them all; best first."""
+    """Sample depth and colour-edge candidates, add generative proposals, score them all; best
+    first."""
     camera = observation.camera or default_camera(observation.shape)
     frame = observation.meta.get("frame", "world")
     rng = np.random.default_rng(seed)
-    cand, _ = sample_grasps(observation.depth, camera, candidates, rng, observation.mask)
+    cand, _ = sample_with_rgb(
+        observation.depth,
+        observation.rgb,
+        camera,
+        candidates,
+        rng,
+        observation.mask,
+        rgb_edges=rgb_candidates,
+        focus=observation.meta.get("no_depth"),
+    )
 
     def place(g: GraspBatch) -> GraspBatch:
         return place_grasps(observation.depth, camera, g)

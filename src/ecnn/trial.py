@@ -2,14 +2,16 @@
 
 For each object and pose one scene is drawn (seeded by ``(seed, object, pose)``); every policy
 sees the same overhead RGB-D image and the same candidate set (antipodal samples on the depth
-image, without the object mask, plus each generative expert's proposals, their gripper depth
-set as the sampler sets it), picks its best
+image, without the object mask, antipodal samples on the colour edges, plus each generative
+expert's proposals, their gripper depth set as the sampler sets it), picks its best
 candidate, and the robot executes it from the same saved simulator state; policies that pick the
 same candidate of a scene share its one execution, so their paired outcomes agree by
 construction. A policy is an expert alone (its own quality) or a combiner (the ensemble
-quality). The camera's sensor model and appearance are settings (``--sensor``,
-``--appearance``); the sampler and the gripper depth read the sensed depth with its holes
-inpainted, as a robot would.
+quality). The camera's sensor model, appearance and the scenes' conditions (materials and light)
+are settings (``--sensor``, ``--appearance``, ``--conditions``); the samplers and the gripper
+depth read the sensed images, the depth with its holes inpainted, as a robot would. Every row is
+also reported per condition (``by_condition``), with the scenes where no candidate of a source
+lies on the object (its true mask, which no policy sees).
 """
 
 from __future__ import annotations
@@ -25,17 +27,23 @@ from ecnn.errors import ConfigError
 from ecnn.evaluate.metrics import mcnemar, percentile_interval, resamples
 from ecnn.evaluate.provenance import footnotes, mark, row_flags
 from ecnn.experts.adapters import fill_invalid_depth
+from ecnn.grasp import GraspBatch
 from ecnn.sim.arm import PandaArm
+from ecnn.sim.conditions import CONDITIONS
 from ecnn.sim.hand import FloatingHand
 from ecnn.sim.objects import parse_objects
 from ecnn.sim.outcome import Outcome
-from ecnn.sim.sampler import place_grasps, sample_grasps
+from ecnn.sim.rgb_sampler import RGB_CANDIDATES, RGB_EDGE, sample_with_rgb
+from ecnn.sim.sampler import ANTIPODAL, place_grasps
 from ecnn.sim.scene import SceneConfig, SimScene
 from ecnn.sim.sensors import sensor_model
 
 ROBOTS = ("panda", "hand")
 ROUNDS = 1000
 """Bootstrap rounds of the trial intervals over objects."""
+SOURCES = ("depth_antipodal", "depth_sampler", "rgb_edge", "proposals", "union")
+"""Candidate sources counted per scene: the depth-edge antipodal sampler, the depth sampler with
+its random fill, the colour-edge sampler, the generative proposals, and all of them."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +60,7 @@ class TrialSettings:
     sensor: str = "clean"
     appearance: str = "default"
     conditions: str = "opaque"
+    rgb_candidates: int = RGB_CANDIDATES
 
 
 def policy_scorers(
@@ -100,7 +109,7 @@ def run_trials(
     objects = parse_objects(settings.objects)
     base = ensembles[0]
     jobs = [(o, p) for o in range(len(objects)) for p in range(settings.poses * settings.repeats)]
-    trials, executions = [], 0
+    trials, scenes, executions = [], [], 0
     for o, pose in progress(jobs):
         spec = objects[o]
         rng = np.random.default_rng(np.random.SeedSequence([settings.seed, o, pose]))
@@ -108,16 +117,29 @@ def run_trials(
             robot = PandaArm(sim.client) if settings.robot == "panda" else FloatingHand(sim.client)
             obj = sim.drop(spec, rng)
             robot.park()
-            sample = sim.observe(obj, rng).replace(mask=None)
+            sample = sim.observe(obj, rng)
+            truth, sample = sample.mask, sample.replace(mask=None)
             seen = fill_invalid_depth(sample.depth, "inpaint", spec.object_id)
-            cand, _ = sample_grasps(
-                seen, sim.camera, settings.candidates, rng, antipodal_fraction=1.0
+            cand, codes = sample_with_rgb(
+                seen,
+                sample.rgb,
+                sim.camera,
+                settings.candidates,
+                rng,
+                antipodal_fraction=1.0,
+                rgb_edges=settings.rgb_candidates,
+                focus=sample.depth == 0,
             )
             grasps, scored = base.propose(
                 sample,
                 cand,
                 settings.proposals,
                 place=lambda g, d=seen, cam=sim.camera: place_grasps(d, cam, g),
+            )
+            on = on_object(grasps, truth)
+            counts = candidate_counts(on_object(cand, truth), codes, on)
+            scenes.append(
+                {"object": spec.object_id, "pose": pose, "condition": sample.condition} | counts
             )
             state = sim.save()
             executed: dict[int, Any] = {}
@@ -137,6 +159,8 @@ def run_trials(
                         "grasp": grasps.data[best].tolist(),
                         "quality": float(q[best]),
                         "outcome": result.outcome.name.lower(),
+                        "condition": sample.condition,
+                        "on_object": bool(on[best]),
                     }
                 )
             executions += len(executed)
@@ -150,8 +174,35 @@ def run_trials(
         experts=base.names,
         chosen=chosen,
         leak=leak,
+        scenes=scenes,
     )
     return result | {"executions": executions}
+
+
+def on_object(grasps: GraspBatch, mask: np.ndarray) -> np.ndarray:
+    """Whether each grasp's centre pixel lies on the object (``mask``)."""
+    h, w = mask.shape
+    u = np.clip(np.round(grasps.u).astype(int), 0, w - 1)
+    v = np.clip(np.round(grasps.v).astype(int), 0, h - 1)
+    return np.asarray(mask, bool)[v, u]
+
+
+def candidate_counts(sampled: np.ndarray, codes: np.ndarray, union: np.ndarray) -> dict[str, Any]:
+    """Per :data:`SOURCES`, the scene's candidates and those on the object; ``sampled``: on the
+    object per sampled candidate (sampler ``codes``), ``union``: per candidate of the union
+    (the sampled ones and the proposals)."""
+    parts = {
+        "depth_antipodal": sampled[codes == ANTIPODAL],
+        "depth_sampler": sampled[codes != RGB_EDGE],
+        "rgb_edge": sampled[codes == RGB_EDGE],
+    }
+    counts = {k: (len(v), int(v.sum())) for k, v in parts.items()}
+    counts["proposals"] = (len(union) - len(sampled), int(union.sum() - sampled.sum()))
+    counts["union"] = (len(union), int(union.sum()))
+    return {
+        "candidates": {k: n for k, (n, _) in counts.items()},
+        "on_object": {k: on for k, (_, on) in counts.items()},
+    }
 
 
 def best_expert(
@@ -173,31 +224,24 @@ def summarize(
     experts: Sequence[str] = (),
     chosen: str | None = None,
     leak: dict[str, Any] | None = None,
+    scenes: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Per policy successes, trials, invalid trials, the Wilson interval and a cluster-bootstrap
     interval over objects (``rate_ci_objects``; None for one object); per object each trial's
     success in scene order; against the best expert (``experts`` among the policies) an exact
     McNemar test on the paired scenes and the rate difference with its paired object-bootstrap
     interval. With ``leak`` (see
-    :func:`~ecnn.evaluate.provenance.leak_check`) each policy carries its provenance flags."""
+    :func:`~ecnn.evaluate.provenance.leak_check`) each policy carries its provenance flags.
+    The same rows per condition (:func:`by_condition`), with ``scenes`` (the candidate counts
+    of each scene, :func:`candidate_counts`) the scenes without a candidate on the object."""
     per_object = settings.poses * settings.repeats
     success = Outcome.SUCCESS.name.lower()
-    invalid = Outcome.INVALID.name.lower()
     results = {o: {p: [False] * per_object for p in policies} for o in objects}
     out: dict[str, Any] = {"policies": {}}
     for t in trials:
         results[t["object"]][t["policy"]][t["pose"]] = t["outcome"] == success
     for p in policies:
-        mine = [t for t in trials if t["policy"] == p]
-        k = sum(t["outcome"] == success for t in mine)
-        rate, low, high = wilson(k, len(mine))
-        out["policies"][p] = {
-            "success": k,
-            "trials": len(mine),
-            "invalid": sum(t["outcome"] == invalid for t in mine),
-            "rate": rate,
-            "rate_ci": [low, high],
-        }
+        out["policies"][p] = totals([t for t in trials if t["policy"] == p])
         if leak is not None:
             depends = [p] if p in experts else [*experts, p]
             out["policies"][p] |= row_flags(leak, depends)
@@ -224,7 +268,11 @@ def summarize(
                     "vs_best_expert_ci": over_objects(diff),
                 }
         out |= {"best_expert": best, "best_expert_selected_on": where}
+    scenes = scenes or []
     out |= {
+        "by_condition": by_condition(trials, scenes, policies, out.get("best_expert")),
+        "no_candidate_on_object": no_candidate(scenes),
+        "scenes": scenes,
         "policy_order": policies,
         "settings": settings.__dict__,
         "trials_per_object": per_object,
@@ -233,6 +281,61 @@ def summarize(
     }
     if leak is not None:
         out["leak_guard"] = leak
+    return out
+
+
+def totals(trials: list[dict[str, Any]]) -> dict[str, Any]:
+    """Successes, trials, invalid trials, the rate and its Wilson interval of some trials."""
+    k = sum(t["outcome"] == Outcome.SUCCESS.name.lower() for t in trials)
+    rate, low, high = wilson(k, len(trials))
+    return {
+        "success": k,
+        "trials": len(trials),
+        "invalid": sum(t["outcome"] == Outcome.INVALID.name.lower() for t in trials),
+        "rate": rate,
+        "rate_ci": [low, high],
+    }
+
+
+def no_candidate(scenes: list[dict[str, Any]]) -> dict[str, int]:
+    """Per candidate source (:data:`SOURCES`), the scenes where none of its candidates lies on
+    the object."""
+    return {k: sum(s["on_object"][k] == 0 for s in scenes) for k in SOURCES}
+
+
+def by_condition(
+    trials: list[dict[str, Any]],
+    scenes: list[dict[str, Any]],
+    policies: list[str],
+    best: str | None = None,
+) -> dict[str, Any]:
+    """Per condition drawn (:data:`~ecnn.sim.conditions.CONDITIONS` order): its scenes, those
+    without a candidate on the object per source, and every policy's :func:`totals`, with the
+    exact McNemar test and rate difference against ``best`` on the condition's paired scenes."""
+    out: dict[str, Any] = {}
+    for c in CONDITIONS:
+        mine = [t for t in trials if t.get("condition", "opaque") == c]
+        if not mine:
+            continue
+        rows = {p: totals([t for t in mine if t["policy"] == p]) for p in policies}
+        if best is not None:
+            ok = Outcome.SUCCESS.name.lower()
+            won = {(t["policy"], t["object"], t["pose"]): t["outcome"] == ok for t in mine}
+            keys = sorted({(t["object"], t["pose"]) for t in mine})
+            ref = np.array([won[(best, *k)] for k in keys])
+            for p in policies:
+                if p != best:
+                    ours = np.array([won[(p, *k)] for k in keys])
+                    rows[p] |= {
+                        "mcnemar_vs_best_expert": mcnemar(ours, ref),
+                        "vs_best_expert": float(ours.mean() - ref.mean()),
+                    }
+        here = [s for s in scenes if s["condition"] == c]
+        out[c] = {
+            "scenes": len({(t["object"], t["pose"]) for t in mine}),
+            "no_candidate_on_object": no_candidate(here),
+            "policies": rows,
+        }
     return out
 
 
@@ -296,7 +399,40 @@ def markdown(result: dict[str, Any]) -> str:
                   "the discordant paired scenes (invalid trials count as failures)."]  # fmt: skip
     notes = footnotes(result["leak_guard"]) if "leak_guard" in result else []
     lines += [""] + notes if notes and "best_expert" not in result else notes
-    return "\n".join(lines)
+    return "\n".join(lines + condition_table(result, policies))
+
+
+def condition_table(result: dict[str, Any], policies: list[str]) -> list[str]:
+    """Markdown lines of the per-condition rows (none for a run of one condition)."""
+    rows = result.get("by_condition", {})
+    if len(rows) < 2:
+        return []
+    lines = [
+        "",
+        "Per condition (successes / trials; no candidate on object: scenes where none of the "
+        "depth sampler's, or none of all, candidates lies on the object):",
+        "",
+        "| condition | scenes | no candidate on object (depth / all) | "
+        + " | ".join(policies)
+        + " |",
+        "|---" * (len(policies) + 3) + "|",
+    ]
+    for c, row in rows.items():
+        stats = [row["policies"][p] for p in policies]
+        top = max(s["success"] for s in stats)
+        cells = [
+            f"**{s['success']}/{s['trials']}**"
+            if s["success"] == top
+            else f"{s['success']}/{s['trials']}"
+            for s in stats
+        ]
+        none = row["no_candidate_on_object"]
+        lines.append(
+            f"| {c} | {row['scenes']} | {none['depth_sampler']} / {none['union']} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    return lines
 
 
 def _interval(ci: list[float] | None) -> str:

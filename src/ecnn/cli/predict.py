@@ -16,7 +16,9 @@ def _predict(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     camera = None if args.camera is None else read_camera(args.camera)
     extrinsics = None if args.extrinsics is None else read_extrinsics(args.extrinsics)
     obs = load_observation(args.rgb, args.depth, camera, extrinsics, args.depth_scale)
-    result = predict(obs, scorer, args.candidates, args.proposals, args.seed)
+    result = predict(
+        obs, scorer, args.candidates, args.proposals, args.seed, rgb_candidates=args.rgb_candidates
+    )
     doc = {"rgb": args.rgb, "depth": args.depth, **result.to_dict(args.top)}
     if args.overlay:
         doc["overlay"] = str(draw_overlay(obs, result.grasps, args.overlay, args.top))
@@ -85,4 +87,17 @@ def add_scorer_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--top", type=int, default=5, help="how many grasps to report (default 5)")
     p.add_argument("--candidates", type=int, default=200, help="sampled candidates (200)")
     p.add_argument("--proposals", type=int, default=5, help="proposals per generative expert")
+    add_rgb_candidates(p)
     p.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
+
+
+def add_rgb_candidates(p: argparse.ArgumentParser) -> None:
+    """Add ``--rgb-candidates``: colour-edge candidates beside the depth sampler's."""
+    p.add_argument(
+        "--rgb-candidates",
+        type=int,
+        default=32,
+        metavar="N",
+        help="antipodal candidates on colour edges, for objects the depth misses (transparent, "
+        "black, mirror); 0 = off (default 32, ecnn.sim.rgb_sampler.RGB_CANDIDATES)",
+    )

@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from ecnn.cli.common import add_command
+from ecnn.cli.predict import add_rgb_candidates
 from ecnn.cli.sim import add_sensor_arguments
 
 
@@ -47,6 +48,7 @@ def _trial(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         sensor=args.sensor,
         appearance=args.appearance,
         conditions=args.conditions,
+        rgb_candidates=args.rgb_candidates,
     )
     result = run_trials(
         ensembles,
@@ -81,6 +83,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="7-DoF Panda arm (default) or the floating hand",
     )
     p.add_argument("--candidates", type=int, default=64, help="antipodal candidates per scene")
+    add_rgb_candidates(p)
     p.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
     add_sensor_arguments(p)
     p.add_argument(

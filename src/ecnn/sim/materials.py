@@ -171,7 +171,7 @@ def glass(view: View, background: View, rng: np.random.Generator, translucent: b
     ).astype(np.float64)
     if translucent:
         behind = cv2.GaussianBlur(behind, (0, 0), 2.5)
-    tint = 1.0 - rng.uniform(0.0, 0.2, 3)
+    tint = 1.0 - rng.uniform(0.0, 0.12, 3)
     alpha0 = rng.uniform(0.35, 0.55) if translucent else rng.uniform(0.06, 0.15)
     alpha = np.clip(alpha0 + 0.5 * (1.0 - cos) ** 3, 0.0, 0.9)[..., None]
     lamp = room_lamp(rng)

@@ -1,0 +1,129 @@
+"""Antipodal candidates on colour edges, for objects the depth sensor does not see.
+
+On a transparent, black or mirror object the depth image has holes or reads the table behind, so
+the depth-edge antipodal sampler (:mod:`ecnn.sim.sampler`) finds no contacts there. The colour
+image still shows the object's outline: this sampler joins two colour-edge pixels (Canny edges of
+the contrast-stretched luma) of the same contrast polarity whose edge normals (luma gradients)
+lie in each other's friction cone and whose distance fits the gripper. The grasp depth comes from
+the depth image as for generative proposals (:func:`place_grasps`).
+
+Colour edges are everywhere on a textured table, and off the object a colour-edge grasp grips
+nothing, so the policies' candidates (:func:`sample_with_rgb`) take colour edges only where the
+depth sensor gave no reading (``focus``): where the depth misses an object.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from ecnn.camera import Camera
+from ecnn.grasp import GraspBatch
+from ecnn.sim.analytic import FRICTION, PANDA, Gripper, check_depth, pixels_per_metre
+from ecnn.sim.sampler import _MAX_EDGES, _PAIR_BATCH, _pairs, place_grasps, sample_grasps
+from ecnn.sim.sensors import luminance
+
+RGB_EDGE = 2
+"""Sampler code of colour-edge candidates (after :data:`ecnn.sim.sampler.ANTIPODAL` and
+:data:`~ecnn.sim.sampler.RANDOM`)."""
+RGB_CANDIDATES = 32
+"""Colour-edge candidates added to the depth sampler's by default (see the README's
+measurement of what they add per condition)."""
+FOCUS_PX = 4
+"""Pixels around the focus region (no depth reading) where colour edges count."""
+CANNY = (40, 120)
+"""Canny thresholds on the luma stretched to 0-255 (1st-99th percentile)."""
+
+
+def colour_edges(rgb: np.ndarray, sigma: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Colour-edge pixels ``(E, 2)`` as ``(u, v)`` and their unit luma-gradient directions."""
+    luma = ndimage.gaussian_filter(luminance(rgb), sigma)
+    lo, hi = np.percentile(luma, (1, 99))
+    stretched = np.clip((luma - lo) / max(hi - lo, 1e-6) * 255.0, 0, 255).astype(np.uint8)
+    edges = cv2.Canny(stretched, *CANNY) > 0
+    gu, gv = ndimage.sobel(luma, axis=1), ndimage.sobel(luma, axis=0)
+    mag = np.hypot(gu, gv)
+    rows, cols = np.nonzero(edges & (mag > 0))
+    points = np.stack([cols, rows], axis=1).astype(np.float64)
+    normals = np.stack([gu[rows, cols], gv[rows, cols]], axis=1) / mag[rows, cols, None]
+    return points, normals
+
+
+def rgb_edge_grasps(
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    camera: Camera,
+    n: int,
+    rng: np.random.Generator,
+    mask: np.ndarray | None = None,
+    focus: np.ndarray | None = None,
+    friction: float = FRICTION,
+    gripper: Gripper = PANDA,
+    clearance: float = 0.01,
+    attempts: int = 2048,
+) -> GraspBatch:
+    """Up to ``n`` antipodal candidates on colour edges (near ``mask`` and within
+    :data:`FOCUS_PX` of ``focus``, e.g. where the depth has no reading, when given).
+
+    Both contacts of a pair have the same contrast polarity (an object brighter, or darker,
+    than what is around it). The opening is the contact distance plus ``clearance`` metres per
+    side, at most the gripper's largest; the depth is set by :func:`place_grasps` on ``depth``
+    (holes inpainted).
+    """
+    d_img = check_depth(depth, camera)
+    points, normals = colour_edges(rgb)
+    for region, reach in ((mask, 3), (focus, FOCUS_PX)):
+        if region is not None and len(points):
+            near = ndimage.binary_dilation(np.asarray(region, bool), iterations=reach)
+            keep = near[points[:, 1].astype(int), points[:, 0].astype(int)]
+            points, normals = points[keep], normals[keep]
+    if len(points) > _MAX_EDGES // 2:
+        pick = np.sort(rng.choice(len(points), _MAX_EDGES // 2, replace=False))
+        points, normals = points[pick], normals[pick]
+    if n == 0 or len(points) < 2:
+        return GraspBatch.empty()
+    ppm = pixels_per_metre(camera, d_img[points[:, 1].astype(int), points[:, 0].astype(int)])
+    cos_cone = float(np.cos(np.arctan(friction)))
+    found: list[np.ndarray] = []
+    for k in range(max(2, -(-attempts // _PAIR_BATCH))):
+        outward = normals if k % 2 else -normals  # darker, then brighter objects
+        i, j = _pairs(
+            points, outward, ppm, _PAIR_BATCH, cos_cone, gripper.max_opening - clearance, rng
+        )
+        p, q = points[i], points[j]
+        centre = (p + q) / 2
+        angle = np.arctan2(-(q[:, 1] - p[:, 1]), q[:, 0] - p[:, 0])
+        contact_m = np.linalg.norm(q - p, axis=1) / ppm[i]
+        opening = np.minimum(contact_m + 2 * clearance, gripper.max_opening)
+        z = d_img[centre[:, 1].astype(int), centre[:, 0].astype(int)]
+        found.append(np.stack([centre[:, 0], centre[:, 1], z, opening * ppm[i], angle], axis=1))
+        if sum(len(f) for f in found) >= n:
+            break
+    u, v, z, width, angle = np.concatenate(found)[:n].T
+    jaw = gripper.finger_width * pixels_per_metre(camera, z)
+    return place_grasps(d_img, camera, GraspBatch.create(u, v, z, width, angle, 0.0, jaw))
+
+
+def sample_with_rgb(
+    depth: np.ndarray,
+    rgb: np.ndarray,
+    camera: Camera,
+    n: int,
+    rng: np.random.Generator,
+    mask: np.ndarray | None = None,
+    antipodal_fraction: float = 0.5,
+    rgb_edges: int = RGB_CANDIDATES,
+    focus: np.ndarray | None = None,
+) -> tuple[GraspBatch, np.ndarray]:
+    """:func:`~ecnn.sim.sampler.sample_grasps` (``n`` depth candidates, drawn first, so they do
+    not depend on ``rgb_edges``) then up to ``rgb_edges`` colour-edge candidates (code
+    :data:`RGB_EDGE`) near the pixels without a depth reading (``focus``; None: none)."""
+    grasps, codes = sample_grasps(depth, camera, n, rng, mask, antipodal_fraction)
+    if focus is None or not np.any(focus):
+        more = GraspBatch.empty()
+    else:
+        more = rgb_edge_grasps(rgb, depth, camera, rgb_edges, rng, mask, focus)
+    return GraspBatch.concat([grasps, more]), np.concatenate(
+        [codes, np.full(len(more), RGB_EDGE, np.int8)]
+    )
