@@ -7,6 +7,8 @@ For each condition (:data:`ecnn.sim.conditions.CONDITIONS`), the scenes ``ecnn t
   5 mm of the true surface; the mean absolute RGB change on the object and on the table
   against the same scene under ``opaque``;
 - cost: the seconds of the render and sensor step (``observe``) per scene, median and range;
+  and, less exposed to the machine's load, ``--rounds`` interleaved rounds of ``observe`` on one
+  scene (``--cost-object``) per condition (``observe_interleaved``: median and range);
 - candidates: the scenes where no candidate lies on the object (centre on its true mask), for
   the depth-edge antipodal sampler, the whole depth sampler (with its random fill), the
   generative experts' proposals, the colour-edge sampler (``rgb``: all edges; ``rgb_focus``:
@@ -105,6 +107,26 @@ def summary(rows: list[dict], rgb_change: list[tuple[float, float]]) -> dict:
     }
 
 
+def interleaved(names: list[str], spec, rounds: int, sensor: str) -> dict[str, dict]:
+    """Seconds of ``observe`` per condition on one scene, the conditions taking turns."""
+    scenes = {}
+    for c in names:
+        sim = SimScene(SceneConfig(sensor=sensor_model(sensor), conditions=c))
+        scenes[c] = (sim, sim.drop(spec, np.random.default_rng(0)))
+    times: dict[str, list[float]] = {c: [] for c in names}
+    for k in range(rounds):
+        for c, (sim, obj) in scenes.items():
+            start = time.perf_counter()
+            sim.observe_with_truth(obj, np.random.default_rng(k))
+            times[c].append(time.perf_counter() - start)
+    for sim, _ in scenes.values():
+        sim.close()
+    return {
+        c: {"median_s": float(np.median(t)), "range_s": [float(min(t)), float(max(t))]}
+        for c, t in times.items()
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--objects", default="trial")
@@ -114,13 +136,18 @@ def main() -> None:
     parser.add_argument("--conditions", default=",".join(CONDITIONS))
     parser.add_argument("--candidates", type=int, default=64)
     parser.add_argument("--proposals", type=int, default=5)
+    parser.add_argument("--rounds", type=int, default=7)
+    parser.add_argument("--cost-object", default="sphere")
+    parser.add_argument("--cost-only", action="store_true", help="only the interleaved timing")
     args = parser.parse_args()
     objects = parse_objects(args.objects)
     ensemble = Ensemble.load(bundled("grasp-image"))
     experts = [e for e in ensemble.experts if isinstance(e, GenerativeExpert)]
     opaque: dict[tuple[int, int], np.ndarray] = {}
     out = {}
-    for condition in ("opaque", *(c for c in condition_names(args.conditions) if c != "opaque")):
+    names = ["opaque", *(c for c in condition_names(args.conditions) if c != "opaque")]
+    cost = interleaved(names, parse_objects(args.cost_object)[0], args.rounds, args.sensor)
+    for condition in [] if args.cost_only else names:
         rows, change = [], []
         for o, spec in enumerate(objects):
             for pose in range(args.poses):
@@ -141,6 +168,8 @@ def main() -> None:
         "rgb_candidates": RGB_CANDIDATES,
         "generative_experts": [e.name for e in experts],
         "loadavg": load,
+        "observe_interleaved": cost,
+        "cost_object": args.cost_object,
         "conditions": out,
     }
     print(json.dumps(doc, indent=1))

@@ -73,7 +73,7 @@ def views():
                 rng = np.random.default_rng(3)
                 obj = sim.drop(spec, rng)
                 sample, clean = sim.observe_with_truth(obj, rng)
-                out[sensor, c] = (sample, clean, sim.table, rng.random(4))
+                out[sensor, c] = (sample, clean, rng.random(4))
     return out
 
 
@@ -84,9 +84,9 @@ def _interior(mask: np.ndarray, px: int = 4) -> np.ndarray:
 
 
 def test_conditions_are_recorded_and_leave_the_rest_of_the_draw_alone(views):
-    for (_, c), (sample, clean, _, after) in views.items():
+    for (_, c), (sample, clean, after) in views.items():
         assert sample.condition == c == sample.meta["condition"]
-        ref_sample, ref_clean, _, ref_after = views["realsense", "opaque"]
+        ref_sample, ref_clean, ref_after = views["realsense", "opaque"]
         np.testing.assert_array_equal(sample.mask, ref_sample.mask)
         np.testing.assert_array_equal(clean, ref_clean)  # the true geometry
         np.testing.assert_array_equal(after, ref_after)  # the candidates' draws
@@ -94,7 +94,7 @@ def test_conditions_are_recorded_and_leave_the_rest_of_the_draw_alone(views):
 
 @pytest.mark.parametrize("sensor", ["realsense", "clean"])
 def test_no_depth_on_a_transparent_objects_interior(views, sensor):
-    sample, clean, _, _ = views[sensor, "transparent"]
+    sample, clean, _ = views[sensor, "transparent"]
     inside = _interior(sample.mask)
     d = sample.depth[inside]
     top = clean[inside]
@@ -113,8 +113,8 @@ def test_no_depth_on_a_transparent_objects_interior(views, sensor):
 
 
 def test_transparent_rgb_is_a_faint_tinted_object_over_the_background(views):
-    opaque, _, _, _ = views["realsense", "opaque"]
-    glass, _, _, _ = views["realsense", "transparent"]
+    opaque = views["realsense", "opaque"][0]
+    glass = views["realsense", "transparent"][0]
     m = opaque.mask
     table = opaque.rgb[~m].reshape(-1, 3).mean(axis=0)
     seen = glass.rgb[m].reshape(-1, 3).astype(float)
@@ -127,8 +127,8 @@ def test_transparent_rgb_is_a_faint_tinted_object_over_the_background(views):
 
 @pytest.mark.parametrize("condition", ["black", "mirror"])
 def test_black_and_mirror_objects_lose_most_depth(views, condition):
-    sample, _, _, _ = views["realsense", condition]
-    opaque, _, _, _ = views["realsense", "opaque"]
+    sample = views["realsense", condition][0]
+    opaque = views["realsense", "opaque"][0]
     m = sample.mask
     assert np.mean(sample.depth[m] == 0) > 0.8
     assert np.mean(sample.depth[m] == 0) > np.mean(opaque.depth[m] == 0) + 0.3
@@ -141,7 +141,7 @@ def test_black_and_mirror_objects_lose_most_depth(views, condition):
 @pytest.mark.parametrize("condition", RGB_HOSTILE)
 def test_light_and_table_conditions_change_rgb_and_not_depth(views, sensor, condition):
     sample = views[sensor, condition][0]
-    opaque, _, _, _ = views[sensor, "opaque"]
+    opaque = views[sensor, "opaque"][0]
     np.testing.assert_array_equal(sample.depth, opaque.depth)
     luma, before = luminance(sample.rgb), luminance(opaque.rgb)
     assert np.mean(np.abs(luma - before)) > 10 or condition == "coloured"
