@@ -36,7 +36,7 @@ from ecnn.sim.rgb_sampler import RGB_CANDIDATES, rgb_edge_grasps, sample_with_rg
 from ecnn.sim.sampler import ANTIPODAL, place_grasps, sample_grasps
 from ecnn.sim.scene import SceneConfig, SimScene
 from ecnn.sim.sensors import sensor_model
-from ecnn.trial import on_object
+from ecnn.trial_stats import on_object
 
 SOURCES = ("depth_antipodal", "depth_sampler", "proposals", "rgb", "rgb_focus")
 UNIONS = {

@@ -145,7 +145,7 @@ def test_trial_intervals_resample_objects():
 
 
 def test_wilson_interval():
-    from ecnn.trial import wilson
+    from ecnn.trial_stats import wilson
 
     p, lo, hi = wilson(26, 30)
     assert p == pytest.approx(26 / 30) and lo == pytest.approx(0.7032, abs=1e-3)

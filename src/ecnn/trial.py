@@ -27,23 +27,20 @@ from ecnn.errors import ConfigError
 from ecnn.evaluate.metrics import mcnemar, percentile_interval, resamples
 from ecnn.evaluate.provenance import footnotes, mark, row_flags
 from ecnn.experts.adapters import fill_invalid_depth
-from ecnn.grasp import GraspBatch
 from ecnn.sim.arm import PandaArm
 from ecnn.sim.conditions import CONDITIONS
 from ecnn.sim.hand import FloatingHand
 from ecnn.sim.objects import parse_objects
 from ecnn.sim.outcome import Outcome
-from ecnn.sim.rgb_sampler import RGB_CANDIDATES, RGB_EDGE, sample_with_rgb
-from ecnn.sim.sampler import ANTIPODAL, place_grasps
+from ecnn.sim.rgb_sampler import RGB_CANDIDATES, sample_with_rgb
+from ecnn.sim.sampler import place_grasps
 from ecnn.sim.scene import SceneConfig, SimScene
 from ecnn.sim.sensors import sensor_model
+from ecnn.trial_stats import by_condition, candidate_counts, no_candidate, on_object, totals
 
 ROBOTS = ("panda", "hand")
 ROUNDS = 1000
 """Bootstrap rounds of the trial intervals over objects."""
-SOURCES = ("depth_antipodal", "depth_sampler", "rgb_edge", "proposals", "union")
-"""Candidate sources counted per scene: the depth-edge antipodal sampler, the depth sampler with
-its random fill, the colour-edge sampler, the generative proposals, and all of them."""
 
 
 @dataclass(frozen=True)
@@ -179,32 +176,6 @@ def run_trials(
     return result | {"executions": executions}
 
 
-def on_object(grasps: GraspBatch, mask: np.ndarray) -> np.ndarray:
-    """Whether each grasp's centre pixel lies on the object (``mask``)."""
-    h, w = mask.shape
-    u = np.clip(np.round(grasps.u).astype(int), 0, w - 1)
-    v = np.clip(np.round(grasps.v).astype(int), 0, h - 1)
-    return np.asarray(mask, bool)[v, u]
-
-
-def candidate_counts(sampled: np.ndarray, codes: np.ndarray, union: np.ndarray) -> dict[str, Any]:
-    """Per :data:`SOURCES`, the scene's candidates and those on the object; ``sampled``: on the
-    object per sampled candidate (sampler ``codes``), ``union``: per candidate of the union
-    (the sampled ones and the proposals)."""
-    parts = {
-        "depth_antipodal": sampled[codes == ANTIPODAL],
-        "depth_sampler": sampled[codes != RGB_EDGE],
-        "rgb_edge": sampled[codes == RGB_EDGE],
-    }
-    counts = {k: (len(v), int(v.sum())) for k, v in parts.items()}
-    counts["proposals"] = (len(union) - len(sampled), int(union.sum() - sampled.sum()))
-    counts["union"] = (len(union), int(union.sum()))
-    return {
-        "candidates": {k: n for k, (n, _) in counts.items()},
-        "on_object": {k: on for k, (_, on) in counts.items()},
-    }
-
-
 def best_expert(
     result: dict[str, Any], experts: Sequence[str], chosen: str | None = None
 ) -> tuple[str, str]:
@@ -281,61 +252,6 @@ def summarize(
     }
     if leak is not None:
         out["leak_guard"] = leak
-    return out
-
-
-def totals(trials: list[dict[str, Any]]) -> dict[str, Any]:
-    """Successes, trials, invalid trials, the rate and its Wilson interval of some trials."""
-    k = sum(t["outcome"] == Outcome.SUCCESS.name.lower() for t in trials)
-    rate, low, high = wilson(k, len(trials))
-    return {
-        "success": k,
-        "trials": len(trials),
-        "invalid": sum(t["outcome"] == Outcome.INVALID.name.lower() for t in trials),
-        "rate": rate,
-        "rate_ci": [low, high],
-    }
-
-
-def no_candidate(scenes: list[dict[str, Any]]) -> dict[str, int]:
-    """Per candidate source (:data:`SOURCES`), the scenes where none of its candidates lies on
-    the object."""
-    return {k: sum(s["on_object"][k] == 0 for s in scenes) for k in SOURCES}
-
-
-def by_condition(
-    trials: list[dict[str, Any]],
-    scenes: list[dict[str, Any]],
-    policies: list[str],
-    best: str | None = None,
-) -> dict[str, Any]:
-    """Per condition drawn (:data:`~ecnn.sim.conditions.CONDITIONS` order): its scenes, those
-    without a candidate on the object per source, and every policy's :func:`totals`, with the
-    exact McNemar test and rate difference against ``best`` on the condition's paired scenes."""
-    out: dict[str, Any] = {}
-    for c in CONDITIONS:
-        mine = [t for t in trials if t.get("condition", "opaque") == c]
-        if not mine:
-            continue
-        rows = {p: totals([t for t in mine if t["policy"] == p]) for p in policies}
-        if best is not None:
-            ok = Outcome.SUCCESS.name.lower()
-            won = {(t["policy"], t["object"], t["pose"]): t["outcome"] == ok for t in mine}
-            keys = sorted({(t["object"], t["pose"]) for t in mine})
-            ref = np.array([won[(best, *k)] for k in keys])
-            for p in policies:
-                if p != best:
-                    ours = np.array([won[(p, *k)] for k in keys])
-                    rows[p] |= {
-                        "mcnemar_vs_best_expert": mcnemar(ours, ref),
-                        "vs_best_expert": float(ours.mean() - ref.mean()),
-                    }
-        here = [s for s in scenes if s["condition"] == c]
-        out[c] = {
-            "scenes": len({(t["object"], t["pose"]) for t in mine}),
-            "no_candidate_on_object": no_candidate(here),
-            "policies": rows,
-        }
     return out
 
 
@@ -417,7 +333,10 @@ def condition_table(result: dict[str, Any], policies: list[str]) -> list[str]:
         + " |",
         "|---" * (len(policies) + 3) + "|",
     ]
-    for c, row in rows.items():
+    for c in sorted(
+        rows, key=lambda c: CONDITIONS.index(c) if c in CONDITIONS else len(CONDITIONS)
+    ):
+        row = rows[c]
         stats = [row["policies"][p] for p in policies]
         top = max(s["success"] for s in stats)
         cells = [
@@ -441,13 +360,3 @@ def _interval(ci: list[float] | None) -> str:
 
 def _p_value(test: dict[str, Any]) -> str:
     return f"{test['p_value']:.3f} ({test['a_only']}:{test['b_only']})"
-
-
-def wilson(successes: int, trials: int, z: float = 1.96) -> tuple[float, float, float]:
-    """Success rate and its Wilson score interval (95 % by default)."""
-    if trials == 0:
-        return float("nan"), float("nan"), float("nan")
-    p = successes / trials
-    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
-    half = z * np.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
-    return p, float(centre - half), float(centre + half)

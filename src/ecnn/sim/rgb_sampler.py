@@ -7,9 +7,10 @@ the contrast-stretched luma) of the same contrast polarity whose edge normals (l
 lie in each other's friction cone and whose distance fits the gripper. The grasp depth comes from
 the depth image as for generative proposals (:func:`place_grasps`).
 
-Colour edges are everywhere on a textured table, and off the object a colour-edge grasp grips
-nothing, so the policies' candidates (:func:`sample_with_rgb`) take colour edges only where the
-depth sensor gave no reading (``focus``): where the depth misses an object.
+Colour edges are everywhere on a textured table or in a hard shadow, and off the object a
+colour-edge grasp grips nothing, so the policies' candidates (:func:`sample_with_rgb`) take colour
+edges only near surfaces that gave the depth sensor no reading (``focus``, cleared of the thin
+gaps every stereo camera leaves beside edges): where the depth misses an object.
 """
 
 from __future__ import annotations
@@ -32,6 +33,10 @@ RGB_CANDIDATES = 32
 measurement of what they add per condition)."""
 FOCUS_PX = 4
 """Pixels around the focus region (no depth reading) where colour edges count."""
+FOCUS_OPEN = 3
+"""Binary-opening iterations that clear the focus of thin gaps (the stereo shadow beside an
+edge, about 4 pixels wide at 0.6 m, scattered dropouts): what stays is a surface that returned
+no depth."""
 CANNY = (40, 120)
 """Canny thresholds on the luma stretched to 0-255 (1st-99th percentile)."""
 
@@ -118,12 +123,14 @@ def sample_with_rgb(
 ) -> tuple[GraspBatch, np.ndarray]:
     """:func:`~ecnn.sim.sampler.sample_grasps` (``n`` depth candidates, drawn first, so they do
     not depend on ``rgb_edges``) then up to ``rgb_edges`` colour-edge candidates (code
-    :data:`RGB_EDGE`) near the pixels without a depth reading (``focus``; None: none)."""
+    :data:`RGB_EDGE`) near the surfaces without a depth reading (``focus``, opened by
+    :data:`FOCUS_OPEN`; None: none)."""
     grasps, codes = sample_grasps(depth, camera, n, rng, mask, antipodal_fraction)
-    if focus is None or not np.any(focus):
+    blind = None if focus is None else ndimage.binary_opening(focus, iterations=FOCUS_OPEN)
+    if blind is None or not blind.any():
         more = GraspBatch.empty()
     else:
-        more = rgb_edge_grasps(rgb, depth, camera, rgb_edges, rng, mask, focus)
+        more = rgb_edge_grasps(rgb, depth, camera, rgb_edges, rng, mask, blind)
     return GraspBatch.concat([grasps, more]), np.concatenate(
         [codes, np.full(len(more), RGB_EDGE, np.int8)]
     )
