@@ -77,8 +77,10 @@ class Job:
         return {**kinds, "dense_grasps": "analytic"} if self.dense else kinds
 
     def meta(self, spec: str) -> dict[str, Any]:
-        """The dataset-level metadata (a resumed folder must have the same)."""
+        """The dataset-level metadata (a resumed folder must have the same; opaque scenes record
+        no ``conditions``, so folders made before conditions existed still resume)."""
         sensor = self.scene.sensor
+        light = {} if self.scene.conditions == "opaque" else {"conditions": self.scene.conditions}
         return {
             "generator": "ecnn.sim.generate",
             "objects": spec,
@@ -88,7 +90,7 @@ class Job:
             "robot": self.robot,
             "sensor": "none" if sensor is None else sensor.name,
             "appearance": self.scene.appearance,
-            "conditions": self.scene.conditions,
+            **light,
             "dense": self.dense,
             "labels": self.labels(),
             "scene": self.scene.to_dict(),

@@ -72,8 +72,12 @@ class SceneConfig:
         conditions.condition_names(self.conditions)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-friendly settings (recorded in the dataset meta)."""
-        return asdict(self)
+        """JSON-friendly settings (recorded in the dataset meta; the default ``opaque``
+        conditions are left out, as in settings made before conditions existed)."""
+        settings = asdict(self)
+        if settings["conditions"] == "opaque":
+            del settings["conditions"]
+        return settings
 
 
 @dataclass(frozen=True)
