@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from ecnn.cli import main
 from ecnn.data.store import SceneStore, SceneWriter
 from ecnn.ensemble import Ensemble
 from ecnn.errors import ConfigError, OverlapError
+from ecnn.evaluate.conditions import routing, routing_text, scorecard_text
 from ecnn.evaluate.run import evaluate, table, usage_table
 from ecnn.evaluate.usage import gate_usage
 from ecnn.experts import create
@@ -26,11 +28,15 @@ from conftest import make_scene
 EXPERTS = ["ggcnn", "gqcnn"]
 
 
-def _dataset(root, ids):
+CONDITIONS = ("opaque", "transparent", "dim")
+
+
+def _dataset(root, ids, conditions=("opaque",)):
     with SceneWriter(root) as w:
         for k, i in enumerate(ids):
             s = make_scene(f"s{k:03d}", seed=100 + k, size=64, n_grasps=8)
-            w.write(s.replace(object_id=f"random:{i:03d}"))
+            meta = {**s.meta, "condition": conditions[k % len(conditions)]}
+            w.write(s.replace(object_id=f"random:{i:03d}", meta=meta))
     return SceneStore(root)
 
 
@@ -53,7 +59,7 @@ def setup(tmp_path_factory):
                 epochs=2,
             )
         )
-    test_ds = _dataset(root / "test", range(750, 756))
+    test_ds = _dataset(root / "test", range(750, 756), CONDITIONS)
     ExpertCache(root / "test" / "cache", test_ds).build([create(n) for n in EXPERTS])
     return root
 
@@ -194,7 +200,10 @@ def test_cli_writes_table_and_figure(setup, tmp_path, capsys):
     assert doc["best_expert"] in EXPERTS
     assert {r["name"] for r in doc["rows"]} >= {"average", "oracle", "always-fail"}
     assert (tmp_path / "accuracy.png").stat().st_size > 1000
-    assert len(doc["figures"]) == 1  # no image gate among average and constant
+    # accuracy and diversity; no gate figure: no image gate among average and constant
+    assert [Path(f).name for f in doc["figures"]] == ["accuracy.png", "diversity.png"]
+    assert (tmp_path / "diversity.png").stat().st_size > 1000
+    assert "Accuracy per condition" in (tmp_path / "evaluation.md").read_text()
     assert "| average |" in (tmp_path / "evaluation.md").read_text()
     gate = setup / "gate"
     refused = ["evaluate", "--data", str(gate), "--ensemble", str(setup / "ens"),
@@ -208,3 +217,51 @@ def test_cli_writes_table_and_figure(setup, tmp_path, capsys):
 def test_no_ensemble_files_is_an_error(tmp_path):
     with pytest.raises(ConfigError, match="no ensemble files"):
         evaluate(tmp_path, [tmp_path])
+
+
+def test_every_row_per_condition_beside_the_overall_figure(setup):
+    result = evaluate(setup / "test", [setup / "ens"], cache=setup / "test" / "cache", rounds=20)
+    parts = result["conditions"]
+    assert list(parts) == ["opaque", "dim", "transparent"]  # opaque first, then by name
+    assert sum(p["grasps"] for p in parts.values()) == result["grasps"]
+    assert all(p["scenes"] == 2 and p["grasps"] == 16 for p in parts.values())
+    ds = SceneStore(setup / "test")
+    cache = ExpertCache(setup / "test" / "cache", ds)
+    fps = [create(n).fingerprint for n in EXPERTS]
+    for condition, part in parts.items():
+        q, y = [], []
+        for s in ds:
+            if s.condition == condition:
+                g, lab = s.labelled_grasps()
+                q.append(cache.outputs(fps, s.scene_id, g))
+                y.append(lab)
+        q, y = np.concatenate(q), np.concatenate(y)
+        rows = _rows(part)
+        assert list(rows) == list(_rows(result))  # the same rows as the overall table
+        for k, name in enumerate(EXPERTS):
+            assert rows[name]["accuracy"] == pytest.approx(np.mean((q[:, k] >= 0.5) == (y == 1)))
+        assert rows["average"]["gate_usage"]["scenes"] == 2
+        assert 0 <= part["diversity"]["share"] <= 1
+    # neither expert reads RGB: no gate can route anything to RGB-using experts
+    assert result["routing"]["rgb_experts"] == []
+    assert not any(any(r.values()) for r in result["routing"]["routes_to_rgb"].values())
+    text = scorecard_text(result)
+    assert "transparent (16 grasps, 2 scenes)" in text and "| ggcnn |" in text
+
+
+def test_routing_needs_the_majority_and_more_than_on_opaque():
+    def part(w):
+        usage = {"mean_weight": {"d": 1 - w, "rgb": w}}
+        return {"rows": [{"name": "grasp-image", "gate_usage": usage}]}
+
+    conditions = {"opaque": part(0.3), "transparent": part(0.7), "dim": part(0.2)}
+    r = routing(conditions, ["rgb"])
+    assert r["rgb_weight"]["grasp-image"] == pytest.approx(
+        {"opaque": 0.3, "transparent": 0.7, "dim": 0.2}
+    )
+    assert r["routes_to_rgb"]["grasp-image"] == {"transparent": True, "dim": False}
+    result = {"routing": r}
+    assert "0.70 of its weight, against 0.30" in routing_text(result)
+    assert "routes transparent objects" in routing_text(result)
+    r = routing({"opaque": part(0.8), "transparent": part(0.6)}, ["rgb"])
+    assert r["routes_to_rgb"]["grasp-image"] == {"transparent": False}  # less than on opaque

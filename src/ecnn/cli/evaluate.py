@@ -12,7 +12,8 @@ from ecnn.cli.common import add_command
 def _evaluate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     from ecnn.data import open_dataset
     from ecnn.ensemble import Ensemble
-    from ecnn.evaluate.figures import accuracy_bars, gate_weights
+    from ecnn.evaluate.conditions import scorecard_text
+    from ecnn.evaluate.figures import accuracy_bars, diversity_bars, gate_weights
     from ecnn.evaluate.run import ensemble_files, evaluate, table, usage_table
     from ecnn.fileio import read_json, write_bytes, write_json
 
@@ -29,11 +30,15 @@ def _evaluate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         text += "\n\nGate usage: mean weight (share of grasps as top expert)\n\n" + usage_table(
             result
         )
+    text += scorecard_text(result)
     if args.out:
         out = Path(args.out)
         write_json(out / "evaluation.json", result)
         write_bytes(out / "evaluation.md", (text + "\n").encode())
-        figures = [accuracy_bars(result, out / "accuracy.png")]
+        figures = [
+            accuracy_bars(result, out / "accuracy.png"),
+            diversity_bars(result, out / "diversity.png"),
+        ]
         kinds = {
             f: read_json(f.with_suffix(".json"))["combiner"]["kind"]
             for f in ensemble_files(args.ensemble)

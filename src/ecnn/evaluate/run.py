@@ -17,6 +17,7 @@ expert is right, overall and per object.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +29,8 @@ from ecnn.data import open_dataset
 from ecnn.data.base import GraspDataset
 from ecnn.ensemble import Ensemble, load_ensembles
 from ecnn.errors import ConfigError
-from ecnn.evaluate.metrics import METRICS, bootstrap, paired_difference, summarize
+from ecnn.evaluate.conditions import by_condition, rgb_experts, routing
+from ecnn.evaluate.metrics import METRICS, accuracy, bootstrap, paired_difference, summarize
 from ecnn.evaluate.provenance import footnotes, gate_provenance, leak_check, mark, row_flags
 from ecnn.evaluate.usage import gate_usage
 from ecnn.experts.base import Expert, GenerativeExpert
@@ -74,11 +76,49 @@ def validation_choice(cards: Sequence[dict[str, Any]], names: Sequence[str]) -> 
     return None
 
 
+@dataclass
+class Opinions:
+    """The labelled test grasps: per scene ``(index, grasps, expert qualities)``, and per grasp
+    the qualities ``q (N, n)``, labels, object, scene index and the scene's condition."""
+
+    per_scene: list[tuple[int, GraspBatch, np.ndarray]]
+    q: np.ndarray
+    y: np.ndarray
+    objects: np.ndarray
+    scene: np.ndarray
+    condition: np.ndarray
+
+
+@dataclass
+class Scored:
+    """One row's qualities on every grasp: its name, kind, flags and extra fields, whether it
+    is compared with the best expert, and the gate's weights ``(N, n)`` where it has some."""
+
+    name: str
+    kind: str
+    quality: np.ndarray
+    flags: dict[str, Any]
+    extra: dict[str, Any] = field(default_factory=dict)
+    compare: bool = False
+    weights: np.ndarray | None = None
+
+
+def validation_pick(cards: Sequence[dict[str, Any]], kinds: Sequence[str]) -> str | None:
+    """The combiner of best accuracy on its gate-validation objects (recorded in the cards);
+    None when no card records it. The choice a user can make without the test set."""
+    scores = {
+        kind: ((card.get("training") or {}).get("validation") or {}).get("accuracy")
+        for card, kind in zip(cards, kinds, strict=True)
+    }
+    scores = {k: v for k, v in scores.items() if v is not None}
+    return max(scores, key=lambda k: scores[k]) if scores else None
+
+
 def _opinions(
     dataset: GraspDataset, ensembles: list[Ensemble], cache: ExpertCache | None
-) -> tuple[list[tuple[int, GraspBatch, np.ndarray]], np.ndarray, np.ndarray, np.ndarray]:
+) -> Opinions:
     experts = ensembles[0].experts
-    per_scene, qs, ys, objects = [], [], [], []
+    per_scene, qs, ys, objects, scenes, conditions = [], [], [], [], [], []
     for i in tqdm(range(len(dataset)), desc="evaluate", disable=None):
         sample = dataset[i]
         grasps, y = sample.labelled_grasps()
@@ -92,9 +132,81 @@ def _opinions(
         qs.append(np.asarray(q, dtype=np.float64))
         ys.append(y)
         objects += [str(dataset.object_ids[i])] * len(y)
+        scenes += [i] * len(y)
+        conditions += [sample.condition] * len(y)
     if not per_scene:
         raise ConfigError(f"--data {getattr(dataset, 'root', '')}: no labelled grasps to evaluate")
-    return per_scene, np.concatenate(qs), np.concatenate(ys), np.asarray(objects)
+    return Opinions(
+        per_scene,
+        np.concatenate(qs),
+        np.concatenate(ys),
+        np.asarray(objects),
+        np.asarray(scenes),
+        np.asarray(conditions),
+    )
+
+
+def _scored(
+    data: str | Path,
+    dataset: GraspDataset,
+    files: list[Path],
+    ensembles: list[Ensemble],
+    seen: Opinions,
+    leak: dict[str, Any],
+    baselines: dict[str, Expert],
+    allow_overlap: bool,
+) -> list[Scored]:
+    """Every expert, combiner, the always-fail baseline and each of ``baselines``, scored on
+    the grasps of ``seen`` (the oracles are added per subset by :func:`_rows`)."""
+    names = ensembles[0].names
+    out = [Scored(n, "expert", seen.q[:, k], row_flags(leak, [n])) for k, n in enumerate(names)]
+    for f, ens in zip(files, ensembles, strict=True):
+        parts = [ens.combine(dataset[i], g, qi) for i, g, qi in seen.per_scene]
+        w = None if parts[0].weights is None else np.concatenate([s.weights for s in parts])
+        quality = np.concatenate([s.quality for s in parts])
+        flags = row_flags(leak, [*names, ens.kind])
+        out.append(Scored(ens.kind, "combiner", quality, flags, {"file": str(f)}, True, w))
+    out.append(Scored("always-fail", "baseline", np.zeros(len(seen.y)), row_flags(leak, [])))
+    for name, expert in baselines.items():
+        own = leak_check(dataset.object_ids, [expert], {}, f"--data {data}", allow_overlap)
+        quality = np.concatenate([expert.score(dataset[i], g) for i, g, _ in seen.per_scene])
+        out.append(Scored(name, "baseline", quality, row_flags(own, [expert.name]), {}, True))
+        leak["models"][name] = own["models"][expert.name]
+    return out
+
+
+def _rows(
+    scored: list[Scored],
+    seen: Opinions,
+    calibrated_q: np.ndarray,
+    calibrated: bool,
+    names: list[str],
+    best: str,
+    rounds: int,
+    seed: int,
+    leak: dict[str, Any],
+    where: np.ndarray | None = None,
+) -> list[dict[str, Any]]:
+    """The rows of every scored model and the two oracles on the grasps ``where`` (all when
+    None), each with its intervals, paired difference from ``best`` and gate usage."""
+    pick = np.ones(len(seen.y), bool) if where is None else where
+    y, objects, scene = seen.y[pick], seen.objects[pick], seen.scene[pick]
+    common = {"grasps": int(pick.sum()), "scenes": len(np.unique(scene))}
+    q_best = seen.q[pick, names.index(best)]
+    rows = []
+    for s in scored:
+        quality = s.quality[pick]
+        r = {"name": s.name, "kind": s.kind, **summarize(quality, y, objects, rounds, seed),
+             **common, **s.flags, **s.extra}  # fmt: skip
+        if s.compare:
+            diff, ci = paired_difference(quality, q_best, y, objects, rounds, seed)
+            r |= {"vs_best_expert": diff, "vs_best_expert_ci": ci}
+        if s.weights is not None:
+            w = s.weights[pick]
+            r["gate_usage"] = gate_usage([w[scene == i] for i in np.unique(scene)], names)
+        rows.append(r)
+    q = calibrated_q[pick]
+    return rows + _oracles(q, calibrated, y, objects, names, best, rounds, seed, common, leak)
 
 
 def evaluate(
@@ -109,7 +221,8 @@ def evaluate(
 ) -> dict[str, Any]:
     """Rows of metrics for every expert, every combiner, the always-fail baseline, each of
     ``baselines`` (name -> expert) and the two oracle bounds on the dataset ``data``, and the
-    experts' diversity; refuses test objects a model used (see
+    experts' diversity, overall and per scene condition (``conditions``, see
+    :func:`~ecnn.evaluate.conditions.by_condition`); refuses test objects a model used (see
     :func:`~ecnn.evaluate.provenance.leak_check`) unless ``allow_overlap``."""
     files = ensemble_files(ensemble_paths)
     dataset = open_dataset(data)
@@ -127,54 +240,42 @@ def evaluate(
         allow_overlap,
     )
     opened = None if cache is None else ExpertCache(cache, dataset)
-    per_scene, q, y, objects = _opinions(dataset, ensembles, opened)
-    common = {"grasps": len(y), "scenes": len(per_scene)}
-
-    def row(name: str, kind: str, quality: np.ndarray, flags: dict[str, Any]) -> dict[str, Any]:
-        return {"name": name, "kind": kind, **summarize(quality, y, objects, rounds, seed),
-                **common, **flags}  # fmt: skip
-
-    rows = [row(n, "expert", q[:, k], row_flags(leak, [n])) for k, n in enumerate(names)]
+    seen = _opinions(dataset, ensembles, opened)
+    scored = _scored(data, dataset, files, ensembles, seen, leak, baselines or {}, allow_overlap)
     chosen = validation_choice(cards, names)
-    best = chosen or max(names, key=lambda n: rows[names.index(n)]["accuracy"])
-    q_best = q[:, names.index(best)]
-    for f, ens in zip(files, ensembles, strict=True):
-        scored = [ens.combine(dataset[i], g, qi) for i, g, qi in per_scene]
-        combined = np.concatenate([s.quality for s in scored])
-        r = row(ens.kind, "combiner", combined, row_flags(leak, [*names, ens.kind]))
-        r["file"] = str(f)
-        diff, ci = paired_difference(combined, q_best, y, objects, rounds, seed)
-        r |= {"vs_best_expert": diff, "vs_best_expert_ci": ci}
-        if scored[0].weights is not None:
-            r["gate_usage"] = gate_usage([s.weights for s in scored], names)
-        rows.append(r)
-    rows.append(row("always-fail", "baseline", np.zeros(len(y)), row_flags(leak, [])))
-    for name, expert in (baselines or {}).items():
-        own = leak_check(dataset.object_ids, [expert], {}, f"--data {data}", allow_overlap)
-        quality = np.concatenate([expert.score(dataset[i], g) for i, g, _ in per_scene])
-        r = row(name, "baseline", quality, row_flags(own, [expert.name]))
-        diff, ci = paired_difference(quality, q_best, y, objects, rounds, seed)
-        rows.append(r | {"vs_best_expert": diff, "vs_best_expert_ci": ci})
-        leak["models"][name] = own["models"][expert.name]
+    best = chosen or max(names, key=lambda n: accuracy(seen.q[:, names.index(n)], seen.y))
     calibration = next((e.calibration for e in ensembles if e.calibration is not None), None)
-    seen = q if calibration is None else calibration(q)
+    q_cal = seen.q if calibration is None else calibration(seen.q)
     calibrated = calibration is not None
-    rows += _oracles(seen, calibrated, y, objects, names, best, rounds, seed, common, leak)
+
+    def rows(where: np.ndarray | None = None) -> list[dict[str, Any]]:
+        return _rows(scored, seen, q_cal, calibrated, names, best, rounds, seed, leak, where)
+
+    def spread(where: np.ndarray) -> dict[str, Any]:
+        o = seen.objects[where]
+        return diversity(q_cal[where], seen.y[where], o, names.index(best), rounds, seed)
+
     result: dict[str, Any] = {
         "data": str(data),
-        **common,
-        "objects": len(set(objects)),
-        "positives": int((y == 1).sum()),
+        "grasps": len(seen.y),
+        "scenes": len(seen.per_scene),
+        "objects": len(set(seen.objects)),
+        "positives": int((seen.y == 1).sum()),
         "experts": names,
-        "rows": rows,
+        "rows": rows(),
         "best_expert": best,
         "best_expert_selected_on": ON_VALIDATION if chosen else ON_TEST,
+        "validation_pick": validation_pick(cards, [e.kind for e in ensembles]),
         "interval": f"95 % cluster bootstrap over test objects, {rounds} rounds, seed {seed}",
         "leak_guard": leak,
-        "diversity": diversity(seen, y, objects, names.index(best), rounds, seed),
+        "diversity": spread(np.ones(len(seen.y), bool)),
     }
+    result["conditions"] = by_condition(
+        seen.condition, seen.scene, seen.objects, seen.y, rows, spread
+    )
+    result["routing"] = routing(result["conditions"], rgb_experts(ensembles[0].experts))
     if detection:
-        result["detection"] = _detection(dataset, ensembles[0], per_scene)
+        result["detection"] = _detection(dataset, ensembles[0], seen.per_scene)
     return result
 
 
