@@ -166,3 +166,23 @@ def test_concurrent_callers_get_their_own_results(experts):
     for w, g in zip(want * 2, got, strict=True):
         assert np.array_equal(w.quality, g.quality) and np.array_equal(w.weights, g.weights)
     ens.close()
+
+
+def test_opinion_gate_runs_after_the_experts_and_round_trips(tmp_path, experts, scene):
+    torch.manual_seed(5)
+    gate = create_gate("grasp-image-opinion", 2)
+    torch.nn.init.normal_(gate.head[2].weight)  # not at the averaging start
+    ens = Ensemble(experts, gate, workers=2)
+    assert all(unit[0] < 2 for unit in ens._jobs(12))  # no gate unit beside the experts
+    out = ens.score(scene, scene.grasps)
+    opinions = torch.from_numpy(out.experts).float()
+    with torch.inference_mode():
+        direct = gate.eval()(gate_input(gate, scene, scene.grasps), 12, opinions).double()
+    assert np.allclose(out.weights, direct.numpy()) and not np.allclose(out.weights, 0.5)
+    assert np.allclose(out.quality, (out.weights * out.experts).sum(axis=1))
+    ens.save(tmp_path / "opinion.safetensors")
+    back = Ensemble.load(tmp_path / "opinion.safetensors")
+    assert back.kind == "grasp-image-opinion"
+    assert np.allclose(back.score(scene, scene.grasps).quality, out.quality)
+    with pytest.raises(ValueError, match="opinions"):
+        gate(gate_input(gate, scene, scene.grasps), 12)

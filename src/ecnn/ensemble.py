@@ -113,18 +113,23 @@ class Ensemble:
         split = [i for i, e in enumerate(self.experts) if not isinstance(e, GenerativeExpert)]
         if gate and self.gate_input == "image":
             whole.append(len(self.experts))
-        elif gate and self.gate_input == "crops":
+        elif gate and self.gate_input == "crops" and not self.gate.sees_opinions:
             split.append(len(self.experts))
         chunks = self._units.chunks(n)
         return self._units.order(
             [(i, None) for i in whole] + [(i, p) for i in split for p in chunks]
         )
 
-    def _weights(self, observation: Sample, grasps: GraspBatch) -> torch.Tensor:
-        """The gate's weights ``(N, n)`` (float64) for the grasps."""
+    def _weights(
+        self, observation: Sample, grasps: GraspBatch, opinions: np.ndarray | None = None
+    ) -> torch.Tensor:
+        """The gate's weights ``(N, n)`` (float64) for the grasps; ``opinions`` are the
+        experts' (calibrated) qualities, for a gate that sees them."""
         self.gate.eval()
+        seen = None if opinions is None else torch.from_numpy(np.asarray(opinions)).float()
         with torch.inference_mode():
-            return self.gate(gate_input(self.gate, observation, grasps), len(grasps)).double()
+            x = gate_input(self.gate, observation, grasps)
+            return self.gate(x, len(grasps), seen).double()
 
     def _shared(self, observation: Sample) -> Sample:
         """The observation with its depth holes inpainted once for every member that reads
@@ -216,7 +221,7 @@ class Ensemble:
         seen = self.calibration(q) if self.calibration is not None else q
         if isinstance(self.gate, Stacking):
             return EnsembleScore(self.gate(seen), q, None)
-        w = self._weights(observation, grasps) if weights is None else weights
+        w = self._weights(observation, grasps, seen) if weights is None else weights
         with torch.inference_mode():
             y = combine(w, torch.from_numpy(seen), self.gate.mix)
         return EnsembleScore(y.numpy(), q, w.numpy())

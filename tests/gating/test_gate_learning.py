@@ -1,5 +1,7 @@
 """Gates must learn to use their input: a synthetic task no input-blind combiner can solve."""
 
+import dataclasses
+
 import numpy as np
 import torch
 
@@ -78,3 +80,34 @@ def test_logit_mix_keeps_a_confident_expert():
     q = torch.tensor([[0.99, 0.5]])
     assert combine(w, q, "linear").item() < combine(w, q, "logit").item()
     assert abs(combine(w, torch.tensor([[0.7, 0.7]]), "logit").item() - 0.7) < 1e-5
+
+
+def confidence_task(n: int, seed: int) -> GateData:
+    """Crops of noise; on each grasp one expert is right but hesitant (0.7 / 0.3) and the other
+    confidently wrong (0.05 / 0.95), which one at random. Each expert alone is a coin toss,
+    averaging is always wrong, and no crop says whom to trust: only the opinions do."""
+    rng = np.random.default_rng(seed)
+    who = rng.integers(0, 2, n)
+    y = rng.integers(0, 2, n)
+    right = np.where(y == 1, 0.7, 0.3)
+    wrong = np.where(y == 1, 0.05, 0.95)
+    q = np.stack([np.where(who == 0, right, wrong), np.where(who == 1, right, wrong)], axis=1)
+    x = rng.normal(0.0, 0.3, (n, 4, 64, 64)).astype(np.float32)
+    return GateData(q, y, np.arange(n), torch.from_numpy(x), np.arange(n))
+
+
+def test_opinion_gate_learns_whose_opinion_to_trust():
+    torch.manual_seed(0)
+    train, val = confidence_task(800, 0), confidence_task(300, 1)
+    assert accuracy(val.q.mean(axis=1), val.y) == 0.0
+    assert all(0.4 < accuracy(val.q[:, e], val.y) < 0.6 for e in range(2))
+    config = GateTrainConfig(
+        "grasp-image-opinion", "", "", "", experts=["a", "b"], epochs=8, batch_size=64
+    )
+    gate = create("grasp-image-opinion", 2)
+    fit_gate(gate, train, val, config)
+    predicted, _ = _predict(gate, val)
+    assert accuracy(predicted, val.y) >= 0.95
+    blind = create("grasp-image", 2)  # the same crops without the opinions
+    fit_gate(blind, train, val, dataclasses.replace(config, kind="grasp-image"))
+    assert accuracy(_predict(blind, val)[0], val.y) < 0.65

@@ -23,7 +23,7 @@ def _inputs(kind: str, n: int) -> torch.Tensor | None:
 @pytest.mark.parametrize("kind", list(GATES))
 def test_weights_sum_to_one_and_start_at_average(kind):
     gate = create(kind, 3)
-    w = gate(_inputs(kind, 7), 7)
+    w = gate(_inputs(kind, 7), 7, torch.rand(7, 3))  # opinions: read only where a gate sees them
     assert w.shape == (7, 3)
     assert torch.allclose(w.sum(dim=1), torch.ones(7))
     assert torch.allclose(w, torch.full((7, 3), 1 / 3))

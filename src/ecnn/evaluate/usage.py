@@ -48,10 +48,14 @@ def gate_usage(weights: Sequence[np.ndarray], names: Sequence[str]) -> dict[str,
 
 
 def gate_weights_of(ensemble: Ensemble, sample: Sample, grasps: GraspBatch) -> np.ndarray | None:
-    """The gate's weights ``(N, n)`` on the grasps (the experts do not run); None for stacking."""
+    """The gate's weights ``(N, n)`` on the grasps; None for stacking. The experts run only
+    for a gate that sees their opinions."""
     gate = ensemble.gate
     if isinstance(gate, Stacking):
         return None
+    if gate.sees_opinions:
+        q = ensemble.expert_qualities(sample, grasps)
+        return ensemble.combine(sample, grasps, q).weights
     gate.eval()
     with torch.inference_mode():
         return gate(gate_input(gate, sample, grasps), len(grasps)).double().numpy()

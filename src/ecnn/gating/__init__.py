@@ -1,4 +1,5 @@
-"""Gates (combiners) of the ensemble: ``average``, ``constant``, ``image``, ``grasp-image``."""
+"""Gates (combiners) of the ensemble: ``average``, ``constant``, ``image``, ``grasp-image``, and
+``grasp-image-opinion`` (beyond the paper)."""
 
 from __future__ import annotations
 
@@ -6,11 +7,11 @@ from typing import Any
 
 from ecnn.errors import ConfigError
 from ecnn.gating.base import Gate, combine
-from ecnn.gating.cnn import GraspImageGate, ImageGate
+from ecnn.gating.cnn import GraspImageGate, ImageGate, OpinionGate
 from ecnn.gating.simple import AverageGate, ConstantGate
 
 GATES: dict[str, type[Gate]] = {
-    g.kind: g for g in (AverageGate, ConstantGate, ImageGate, GraspImageGate)
+    g.kind: g for g in (AverageGate, ConstantGate, ImageGate, GraspImageGate, OpinionGate)
 }
 
 

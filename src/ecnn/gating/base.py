@@ -22,11 +22,13 @@ class Gate(nn.Module, ABC):
 
     ``input_kind`` says what the gate looks at: ``"none"`` (weights independent of the input),
     ``"image"`` (the whole RGB-D image, one tensor per scene) or ``"crops"`` (one RGB-D crop per
-    grasp, centred on it and rotated by its angle).
+    grasp, centred on it and rotated by its angle). A gate that ``sees_opinions`` also reads the
+    experts' (calibrated) qualities of each grasp, so it runs after them.
     """
 
     kind: ClassVar[str]
     input_kind: ClassVar[str]
+    sees_opinions: ClassVar[bool] = False
 
     def __init__(self, n_experts: int, mix: str = "linear"):
         super().__init__()
@@ -40,8 +42,11 @@ class Gate(nn.Module, ABC):
     def logits(self, x: torch.Tensor | None, n: int) -> torch.Tensor:
         """Unnormalised weights ``(n, n_experts)`` for ``n`` grasps."""
 
-    def forward(self, x: torch.Tensor | None, n: int) -> torch.Tensor:
-        """Softmax weights ``(n, n_experts)``."""
+    def forward(
+        self, x: torch.Tensor | None, n: int, opinions: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Softmax weights ``(n, n_experts)``; ``opinions`` ``(n, n_experts)``, the experts'
+        qualities of the grasps, are read only by a gate that :attr:`sees_opinions`."""
         return torch.softmax(self.logits(x, n), dim=-1)
 
     def config(self) -> dict[str, Any]:

@@ -1,4 +1,5 @@
-"""Gates that look at the image: ImECNN (whole image) and GrImECNN (a crop around the grasp)."""
+"""Gates that look at the image: ImECNN (whole image), GrImECNN (a crop around the grasp) and,
+beyond the paper, GrImECNN that also reads the experts' opinions of the grasp."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from ecnn.gating.base import Gate
+from ecnn.gating.base import EPS, Gate
 
 IN_CHANNELS = 4  # depth, R, G, B
 
@@ -84,3 +85,40 @@ class GraspImageGate(_CNNGate):
         if x is None or x.ndim != 4 or x.shape[0] != n:
             raise ValueError(f"GraspImageGate needs ({n}, 4, size, size) crops")
         return self.head(self.trunk(x))
+
+
+class OpinionGate(GraspImageGate):
+    """GrImECNN that also reads the experts' opinions: a two-layer head sees the crop's features
+    beside each expert's calibrated quality of the grasp (as a logit and as a confidence
+    ``|2q - 1|``), so it can learn whose opinion to trust where (for example not a depth expert's
+    confident "fail" on a crop whose depth is missing). The head's last layer starts at zero:
+    training starts at averaging."""
+
+    kind = "grasp-image-opinion"
+    sees_opinions = True
+
+    def __init__(self, n_experts: int, size: int = 64, **options: Any):
+        super().__init__(n_experts, size, **options)
+        features = 2 * self.width
+        self.drop = nn.Dropout(self.dropout)
+        self.head = nn.Sequential(
+            nn.Linear(features + 2 * n_experts, features),
+            nn.ReLU(inplace=True),
+            nn.Linear(features, n_experts),
+        )
+        nn.init.zeros_(self.head[2].weight)
+        nn.init.zeros_(self.head[2].bias)
+
+    def logits(self, x: torch.Tensor | None, n: int) -> torch.Tensor:
+        raise ValueError("the grasp-image-opinion gate needs the experts' opinions")
+
+    def forward(
+        self, x: torch.Tensor | None, n: int, opinions: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        if x is None or x.ndim != 4 or x.shape[0] != n:
+            raise ValueError(f"{self.kind} gate needs ({n}, 4, size, size) crops")
+        if opinions is None or tuple(opinions.shape) != (n, self.n_experts):
+            raise ValueError(f"{self.kind} gate needs ({n}, {self.n_experts}) expert opinions")
+        q = opinions.float()
+        seen = [self.drop(self.trunk(x)), torch.logit(q, eps=EPS), (2 * q - 1).abs()]
+        return torch.softmax(self.head(torch.cat(seen, dim=1)), dim=-1)

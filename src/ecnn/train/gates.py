@@ -139,7 +139,8 @@ def collect(
 
 
 def _weights(gate: Gate, data: GateData, rows: np.ndarray) -> torch.Tensor:
-    return gate(data.inputs(rows), len(rows))
+    opinions = torch.from_numpy(data.q[rows]).float() if gate.sees_opinions else None
+    return gate(data.inputs(rows), len(rows), opinions)
 
 
 def _loss(gate: Gate, data: GateData, rows: np.ndarray, balance: float = 0.0) -> torch.Tensor:
@@ -268,7 +269,7 @@ def train_gate(config: GateTrainConfig) -> dict[str, Any]:
         else create_gate(
             config.kind,
             len(experts),
-            **({"size": config.size} if config.kind in ("image", "grasp-image") else {}),
+            **({"size": config.size} if GATES[config.kind].input_kind != "none" else {}),
             **({"mix": config.mix} if config.kind != "average" else {}),
         )
     )
