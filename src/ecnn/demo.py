@@ -1,21 +1,22 @@
 """The main job (``ecnn demo``, ``make demo``): the paper's protocol on fresh simulator data.
 
-The bundled experts come from their own source domains (see their model cards). The user's
-robot is the **deployment domain**: the 7-DoF Panda arm labels the grasps and the camera is the
-``realsense`` sensor model. A small labelled set of it (gate-train objects 600-749) trains
-every combiner from the expert-output cache, and the best expert, chosen on the gates'
-validation objects, is fine-tuned on the same set as the baseline a user would try instead.
-Unseen test objects (750-899) of that domain give the main table, and Panda trials on the trial
-objects (the paper's Table I) run in it. A **control domain** close to the experts' sources
-(clean depth, floating-hand labels) repeats data, cache, combiners and evaluation for a second
-table. Everything is seeded; random_urdfs 900-999 are never used.
+The bundled experts come from their own source domains (see their model cards) and never see
+the deployment conditions. The user's robot is the **deployment domain**, the mixed world: the
+7-DoF Panda arm labels the grasps, the camera is the ``realsense`` sensor model, and each scene
+draws a material and light condition (``mixed``: a third opaque, a third depth-hostile, a third
+RGB-hostile; see :mod:`ecnn.sim.conditions`). A small labelled set of it (gate-train objects
+600-749) trains every combiner from the expert-output cache; the two strongest single-model
+baselines a user would try instead are fine-tuned on the same set: the best expert (chosen on
+the gates' validation objects) and GR-ConvNet, the RGB-D network. Unseen test objects (750-899)
+of that domain give the main table, overall and per condition, and Panda trials on the trial
+objects (the paper's Table I) run in it. The **control domain** is the same robot and camera
+with opaque objects only: the same steps, a second table. Every stage is timed. Everything is
+seeded; random_urdfs 900-999 are never used.
 """
 
 from __future__ import annotations
 
 import logging
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,8 @@ from ecnn.cache import ExpertCache
 from ecnn.data import open_dataset
 from ecnn.ensemble import Ensemble
 from ecnn.errors import ConfigError
-from ecnn.evaluate.figures import accuracy_bars, gate_weights
+from ecnn.evaluate.conditions import scorecard_text
+from ecnn.evaluate.figures import accuracy_bars, diversity_bars, gate_weights
 from ecnn.evaluate.provenance import leak_check
 from ecnn.evaluate.run import (
     ON_VALIDATION,
@@ -39,14 +41,14 @@ from ecnn.evaluate.run import (
     validation_choice,
 )
 from ecnn.experts import Expert, bundled_weights, create
-from ecnn.experts.registry import DEFAULT_WEIGHTS, resolve_weights
+from ecnn.experts.registry import DEFAULT_WEIGHTS
 from ecnn.fileio import write_json
-from ecnn.report import write_report
+from ecnn.report import Stages, write_report
 from ecnn.sim.generate import generate
 from ecnn.sim.objects import parse_objects
 from ecnn.sim.scene import SceneConfig
 from ecnn.sim.sensors import sensor_model
-from ecnn.train.experts import TrainConfig, train_expert
+from ecnn.train.baselines import RGBD_BASELINE, baselines_to_finetune, finetune
 from ecnn.train.gates import GateTrainConfig, train_gate
 from ecnn.trial import TrialSettings, markdown, run_trials
 
@@ -59,24 +61,29 @@ COMBINERS = (
     ("grasp-image", False),
     ("average", True),
     ("stacking", False),
+    ("grasp-image-opinion", True),
 )
-"""(gate kind, calibrate): the paper's four combiners, then calibrated averaging and stacking."""
+"""(gate kind, calibrate): the paper's four combiners, then calibrated averaging, stacking and
+the gate beyond the paper that also reads the experts' calibrated opinions."""
 
 
 @dataclass(frozen=True)
 class Domain:
-    """Where the gate-train and test grasps come from: sensor model, appearance, robot."""
+    """Where the gate-train and test grasps come from: sensor model, appearance, robot and the
+    scenes' material and light conditions."""
 
     name: str
     sensor: str
     appearance: str
     robot: str
+    conditions: str
     description: str
 
 
 @dataclass(frozen=True)
 class DemoSize:
-    """How big each step is."""
+    """How big each step is; ``*_epochs`` are the fine-tuning epochs of the best expert and of
+    GR-ConvNet, ``control_scenes`` the control domain's (gate-train, test) scenes."""
 
     gate_scenes: int
     test_scenes: int
@@ -86,24 +93,37 @@ class DemoSize:
     trial_objects: str
     trial_poses: int
     finetune_epochs: int
+    rgbd_epochs: int
     control_scenes: tuple[int, int]
 
 
-FULL = DemoSize(150, 120, 16, 40, 1000, "trial", 9, 6, (100, 80))
-QUICK = DemoSize(16, 12, 12, 3, 100, "cube,duck", 1, 1, (10, 8))
+FULL = DemoSize(150, 96, 16, 25, 1000, "trial", 9, 6, 2, (60, 48))
+"""96 x 16 = 1,536 deployment test grasps, 10 trial objects x 9 poses = 90 trials per policy."""
+QUICK = DemoSize(18, 12, 12, 3, 100, "cube,duck", 1, 1, 1, (9, 6))
 
 
-def domains(sensor: str = "realsense", appearance: str = "default") -> tuple[Domain, Domain]:
-    """The deployment domain (``sensor``, ``appearance``, Panda-arm labels) and the control."""
+def domains(
+    sensor: str = "realsense", appearance: str = "default", conditions: str = "mixed"
+) -> tuple[Domain, Domain]:
+    """The deployment domain (``sensor``, ``appearance``, ``conditions``, Panda-arm labels) and
+    its control: the same robot and camera, opaque objects only."""
     deployment = Domain(
         "deployment",
         sensor,
         appearance,
         "arm",
-        f"{sensor} depth sensor, {appearance} appearance, labels from the 7-DoF Panda arm",
+        conditions,
+        f"{sensor} depth sensor, {appearance} appearance, {conditions} materials and light, "
+        "labels from the 7-DoF Panda arm",
     )
     control = Domain(
-        "control", "clean", "default", "hand", "clean depth, labels from the floating Panda hand"
+        "control",
+        sensor,
+        appearance,
+        "arm",
+        "opaque",
+        f"{sensor} depth sensor, {appearance} appearance, opaque objects only, labels from the "
+        "7-DoF Panda arm",
     )
     return deployment, control
 
@@ -115,17 +135,23 @@ def _experts() -> list[Expert]:
     return [create(n, weights=DEFAULT_WEIGHTS) for n in EXPERTS]
 
 
+def combiner_name(kind: str, calibrate: bool) -> str:
+    """The file and row name of a combiner (see :attr:`~ecnn.ensemble.Ensemble.kind`)."""
+    if not calibrate:
+        return kind
+    return "calibrated" if kind == "average" else f"calibrated-{kind}"
+
+
 def _combiners(
     folder: Path, gate_data: Path, cache: Path, epochs: int, seed: int, command: str
 ) -> list[dict[str, Any]]:
     cards = []
     for kind, calibrate in COMBINERS:
-        name = "calibrated" if calibrate else kind
         config = GateTrainConfig(
             kind,
             str(gate_data),
             str(cache),
-            str(folder / f"{name}.safetensors"),
+            str(folder / f"{combiner_name(kind, calibrate)}.safetensors"),
             experts=list(EXPERTS),
             weights=DEFAULT_WEIGHTS,
             calibrate=calibrate,
@@ -137,29 +163,6 @@ def _combiners(
     return cards
 
 
-def finetune(
-    name: str, gate_data: Path, out: Path, epochs: int, seed: int, command: str
-) -> tuple[Expert, dict[str, Any]]:
-    """The bundled expert ``name`` fine-tuned on the gate-train grasps' physics labels."""
-    config = TrainConfig(
-        expert=name,
-        data=str(gate_data),
-        out=str(out / f"{name}-finetuned.safetensors"),
-        epochs=epochs,
-        seed=seed,
-        batch_size=64 if name == "gqcnn" else 8,
-        lr=1e-4,
-        patience=3,
-        val_fraction=0.2,
-        label="physics",
-        init=str(resolve_weights(name, DEFAULT_WEIGHTS).file),
-        command=command,
-    )
-    config.resume = Path(config.out).with_suffix(".ckpt").exists()
-    card = train_expert(config)
-    return create(name, weights=config.out), card
-
-
 def run_domain(
     out: Path,
     domain: Domain,
@@ -169,11 +172,14 @@ def run_domain(
     seed: int,
     workers: int,
     command: str,
-    step: Callable[[str], None],
-    fine_tune: bool,
+    stages: Stages,
 ) -> dict[str, Any]:
-    """Data, cache, combiners, (fine-tuned baseline) and evaluation of one domain."""
-    camera = SceneConfig(sensor=sensor_model(domain.sensor), appearance=domain.appearance)
+    """Data, cache, combiners, the fine-tuned baselines and evaluation of one domain."""
+    camera = SceneConfig(
+        sensor=sensor_model(domain.sensor),
+        appearance=domain.appearance,
+        conditions=domain.conditions,
+    )
     data = {"gate-train": out / "data" / "gate-train", "test": out / "data" / "test"}
     generated = {}
     for k, (objects, folder) in enumerate(data.items()):
@@ -188,27 +194,26 @@ def run_domain(
             scene=camera,
             dense=0,
         )
-    step(f"{domain.name}: generate")
+    stages.done(f"{domain.name}: generate")
     caches = {name: out / "cache" / name for name in data}
     for name, folder in data.items():
         cache = ExpertCache(caches[name], open_dataset(folder))
         total = len(cache.dataset)
         label = f"cache {domain.name} {name}"
         cache.build(experts, lambda it, t=total, d=label: tqdm(it, total=t, desc=d, disable=None))
-    step(f"{domain.name}: cache")
+    stages.done(f"{domain.name}: cache")
     ensembles = out / "ensemble"
     cards = _combiners(
         ensembles, data["gate-train"], caches["gate-train"], size.gate_epochs, seed, command
     )
-    step(f"{domain.name}: train gates")
+    stages.done(f"{domain.name}: train gates")
     best = validation_choice([{"training": card} for card in cards], EXPERTS)
-    baselines, tuned = {}, None
-    if fine_tune:
-        expert, tuned = finetune(
-            best, data["gate-train"], out / "finetuned", size.finetune_epochs, seed, command
-        )
-        baselines[f"{best}-finetuned"] = expert
-        step(f"{domain.name}: fine-tune {best}")
+    baselines, tuned = {}, {}
+    for name in baselines_to_finetune(best):
+        epochs = size.rgbd_epochs if name == RGBD_BASELINE else size.finetune_epochs
+        expert, card = finetune(name, data["gate-train"], out / "finetuned", epochs, seed, command)
+        baselines[f"{name}-finetuned"], tuned[f"{name}-finetuned"] = expert, card
+        stages.done(f"{domain.name}: fine-tune {name}")
     evaluation = evaluate(
         data["test"],
         [ensembles],
@@ -217,7 +222,7 @@ def run_domain(
         seed=seed,
         baselines=baselines,
     )
-    step(f"{domain.name}: evaluate")
+    stages.done(f"{domain.name}: evaluate")
     return {
         "domain": domain.__dict__,
         "generated": generated,
@@ -229,6 +234,21 @@ def run_domain(
     }
 
 
+def _figures(
+    out: Path, main: dict[str, Any], loaded: list[Ensemble], names: list[str]
+) -> list[Path]:
+    evaluation = main["evaluation"]
+    return [
+        accuracy_bars(evaluation, out / "accuracy.png"),
+        diversity_bars(evaluation, out / "diversity.png"),
+        gate_weights(
+            open_dataset(main["data"]["test"]),
+            loaded[names.index("grasp-image")],
+            out / "gates.png",
+        ),
+    ]
+
+
 def run_demo(
     out: str | Path,
     quick: bool = False,
@@ -236,24 +256,18 @@ def run_demo(
     workers: int = 2,
     sensor: str = "realsense",
     appearance: str = "default",
+    conditions: str = "mixed",
 ) -> dict[str, Any]:
-    """Run every step into ``out``; returns both domains' evaluations, the trials, timings.
+    """Run every step into ``out``; returns both domains' evaluations, the trials and the time
+    of each stage.
 
-    ``sensor`` and ``appearance`` set the deployment domain's camera (data and trials).
+    ``sensor``, ``appearance`` and ``conditions`` set the deployment domain (data and trials).
     """
     size = QUICK if quick else FULL
     out = Path(out)
     command = f"ecnn demo{' --quick' if quick else ''} --out {out} --seed {seed}"
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-
-    def step(name: str) -> None:
-        nonlocal t0
-        timings[name] = round(time.perf_counter() - t0, 1)
-        log.info("demo: %s done in %.1f s", name, timings[name])
-        t0 = time.perf_counter()
-
-    deployment, control = domains(sensor, appearance)
+    stages = Stages()
+    deployment, control = domains(sensor, appearance, conditions)
     experts = _experts()
     main = run_domain(
         out / "deployment",
@@ -264,25 +278,18 @@ def run_demo(
         seed,
         workers,
         command,
-        step,
-        fine_tune=True,
+        stages,
     )
     second = run_domain(
         out / "control", control, experts, size.control_scenes, size, seed + 2, workers, command,
-        step, fine_tune=False,
+        stages,
     )  # fmt: skip
     evaluation = main["evaluation"]
-    names = ["calibrated" if calibrate else kind for kind, calibrate in COMBINERS]
+    names = [combiner_name(kind, calibrate) for kind, calibrate in COMBINERS]
     folder = Path(main["ensembles"])
     loaded = [Ensemble.load(folder / f"{n}.safetensors", experts=experts) for n in names]
-    figures = [
-        accuracy_bars(evaluation, out / "accuracy.png"),
-        gate_weights(
-            open_dataset(main["data"]["test"]),
-            loaded[names.index("grasp-image")],
-            out / "gates.png",
-        ),
-    ]
+    figures = _figures(out, main, loaded, names)
+    stages.done("figures")
     chosen = evaluation["best_expert"]
     picked_on_validation = evaluation["best_expert_selected_on"] == ON_VALIDATION
     files = ensemble_files([folder])
@@ -302,12 +309,13 @@ def run_demo(
             robot="panda",
             sensor=deployment.sensor,
             appearance=deployment.appearance,
+            conditions=deployment.conditions,
         ),
         lambda jobs: tqdm(jobs, desc="trials", unit="scene", disable=None),
         chosen=chosen if picked_on_validation else None,
         leak=leak,
     )
-    step("trials")
+    stages.done("trials")
     result = {
         "quick": quick,
         "seed": seed,
@@ -316,27 +324,31 @@ def run_demo(
         "finetuned": main["finetuned"],
         "domain": main["domain"],
         "evaluation": evaluation,
-        "control": {k: second[k] for k in ("domain", "generated", "gates", "evaluation")},
+        "control": {
+            k: second[k] for k in ("domain", "generated", "gates", "finetuned", "evaluation")
+        },
         "trials": trials,
-        "timings_s": timings,
     }
+    result["timings_s"], result["stages"] = stages.seconds, stages.record()
     write_json(out / "demo.json", result)
     write_report(out, result, figures)
-    step("report")
-    result["timings_s"] = timings
+    stages.done("report")  # the report's own time is in the returned result only
+    result["timings_s"], result["stages"] = stages.seconds, stages.record()
     return result
 
 
 def summary_text(result: dict[str, Any]) -> str:
-    """The tables, as printed at the end of the demo."""
+    """The tables, as printed at the end of the demo, and the time of each stage."""
     interval = "95 % interval over test objects"
+    ev, control = result["evaluation"], result["control"]
     return (
         f"Deployment domain ({result['domain']['description']}), accuracy on test objects "
-        f"({interval}):\n\n{table(result['evaluation'])}\n\n"
+        f"({interval}):\n\n{table(ev)}{scorecard_text(ev)}\n\n"
         f"Gate usage on the deployment test grasps (mean weight, top-expert share):\n\n"
-        f"{usage_table(result['evaluation'])}\n\n"
-        f"Control domain ({result['control']['domain']['description']}):\n\n"
-        f"{table(result['control']['evaluation'])}\n\n"
+        f"{usage_table(ev)}\n\n"
+        f"Control domain ({control['domain']['description']}):\n\n"
+        f"{table(control['evaluation'])}\n\n"
         f"Panda grasp trials, deployment domain (successes / trials):\n\n"
-        f"{markdown(result['trials'])}"
+        f"{markdown(result['trials'])}\n\n"
+        f"Time per stage:\n\n{Stages.table(result['stages'])}"
     )

@@ -1,14 +1,65 @@
-"""The demo's report: ``report.md`` and ``report.html`` with both tables and the figures."""
+"""The demo's report: ``report.md`` and ``report.html`` with both tables, the figures and the
+time of each stage."""
 
 from __future__ import annotations
 
 import html
+import logging
+import os
+import time
 from pathlib import Path
 from typing import Any
 
 from ecnn.evaluate.run import table, usage_table
 from ecnn.fileio import write_bytes
 from ecnn.trial import markdown
+
+log = logging.getLogger(__name__)
+
+
+class Stages:
+    """The wall time of each stage of a job, in order, with the machine's load beside it."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+        self._load = os.getloadavg()[0]
+        self._last = time.perf_counter()
+
+    def done(self, name: str) -> None:
+        """End the stage ``name`` (it began where the previous one ended)."""
+        now = time.perf_counter()
+        self.seconds[name] = round(now - self._last, 1)
+        self._last = now
+        log.info("%s done in %.1f s", name, self.seconds[name])
+
+    def record(self) -> dict[str, Any]:
+        """Stage times and shares, the total, the cores and the 1-minute load average at the
+        start and now (the load says how much of the machine the job had)."""
+        total = sum(self.seconds.values())
+        return {
+            "stages": [
+                {"name": k, "seconds": v, "share": v / total if total else 0.0}
+                for k, v in self.seconds.items()
+            ],
+            "total_s": round(total, 1),
+            "cores": len(os.sched_getaffinity(0)),
+            "load_start": round(self._load, 2),
+            "load_end": round(os.getloadavg()[0], 2),
+        }
+
+    @staticmethod
+    def table(record: dict[str, Any]) -> str:
+        """A stage record (:meth:`record`) as Markdown, with the total and the load."""
+        lines = ["| stage | seconds | share |", "|---|---|---|"]
+        lines += [f"| {s['name']} | {s['seconds']:.1f} | {s['share']:.0%} |" for s in record["stages"]]
+        minutes, seconds = divmod(round(record["total_s"]), 60)
+        lines += [
+            f"| **total** | **{record['total_s']:.1f}** ({minutes} min {seconds:02d} s) | |",
+            "",
+            f"{record['cores']} cores; 1-minute load average {record['load_start']:.2f} at the "
+            f"start, {record['load_end']:.2f} at the end.",
+        ]
+        return "\n".join(lines)
 
 
 def _data_rows(domain: str, generated: dict[str, Any]) -> list[str]:
@@ -107,12 +158,7 @@ def _markdown(result: dict[str, Any], figures: list[Path]) -> str:
         "",
     ]
     lines += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures] + [""]
-    lines += [
-        "## Timings (s)",
-        "",
-        ", ".join(f"{k} {v}" for k, v in result["timings_s"].items()),
-        "",
-    ]
+    lines += ["## Time per stage", "", Stages.table(result["stages"]), ""]
     return "\n".join(lines)
 
 

@@ -20,11 +20,9 @@ def _demo(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         workers=args.workers,
         sensor=args.sensor,
         appearance=args.appearance,
+        conditions=args.conditions,
     )
-    text = (
-        f"{summary_text(result)}\n\nreport: {args.out}/report.md, {args.out}/report.html "
-        f"(timings {result['timings_s']})"
-    )
+    text = f"{summary_text(result)}\n\nreport: {args.out}/report.md, {args.out}/report.html"
     document = {
         "evaluate": result["evaluation"],
         "trial": result["trials"],
@@ -38,7 +36,7 @@ def _demo(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``demo`` command."""
     p = add_command(sub, "demo", _demo, "data, cache, gates, evaluation, Panda trials, report")
-    p.add_argument("--quick", action="store_true", help="a small run (about 3 minutes)")
+    p.add_argument("--quick", action="store_true", help="a small run (at most 2 minutes)")
     p.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     p.add_argument("--seed", type=int, default=0, help="seed of every step (default 0)")
     p.add_argument("--workers", type=int, default=2, help="simulation worker processes (2)")
