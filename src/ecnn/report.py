@@ -51,7 +51,9 @@ class Stages:
     def table(record: dict[str, Any]) -> str:
         """A stage record (:meth:`record`) as Markdown, with the total and the load."""
         lines = ["| stage | seconds | share |", "|---|---|---|"]
-        lines += [f"| {s['name']} | {s['seconds']:.1f} | {s['share']:.0%} |" for s in record["stages"]]
+        lines += [
+            f"| {s['name']} | {s['seconds']:.1f} | {s['share']:.0%} |" for s in record["stages"]
+        ]
         minutes, seconds = divmod(round(record["total_s"]), 60)
         lines += [
             f"| **total** | **{record['total_s']:.1f}** ({minutes} min {seconds:02d} s) | |",

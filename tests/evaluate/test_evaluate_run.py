@@ -222,7 +222,9 @@ def test_no_ensemble_files_is_an_error(tmp_path):
 def test_every_row_per_condition_beside_the_overall_figure(setup):
     result = evaluate(setup / "test", [setup / "ens"], cache=setup / "test" / "cache", rounds=20)
     parts = result["conditions"]
-    assert list(parts) == ["opaque", "dim", "transparent"]  # opaque first, then by name
+    assert list(parts) == ["opaque", "transparent", "dim"]  # the simulator's order
+    assert list(result["groups"]) == ["opaque", "depth-hostile", "rgb-hostile"]
+    assert result["groups"]["depth-hostile"]["rows"] == parts["transparent"]["rows"]
     assert sum(p["grasps"] for p in parts.values()) == result["grasps"]
     assert all(p["scenes"] == 2 and p["grasps"] == 16 for p in parts.values())
     ds = SceneStore(setup / "test")

@@ -55,7 +55,7 @@ def test_one_scene_of_each_condition_is_shown(tmp_path):
     looking = Ensemble([create("ggcnn"), create("gqcnn")], _CropCentre(2))
     found, _ = mixed_scenes(ds, looking)
     assert [c for _, _, c in found] == ["dim", "opaque", "transparent", "opaque", "dim"]
-    assert _picks(found, 3) == [1, 0, 2]  # opaque first, then by name; one scene each
+    assert _picks(found, 3) == [1, 2, 0]  # in the simulator's order, one scene each
     one = [(0, 1, "opaque"), (1, 2, "opaque"), (2, 3, "opaque"), (3, 1, "opaque")]
     assert _picks(one, 2) == [2, 1]  # one condition: the scenes that mix most
     assert gate_weights(ds, looking, tmp_path / "g.png").stat().st_size > 5_000

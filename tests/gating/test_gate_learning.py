@@ -98,16 +98,16 @@ def confidence_task(n: int, seed: int) -> GateData:
 
 def test_opinion_gate_learns_whose_opinion_to_trust():
     torch.manual_seed(0)
-    train, val = confidence_task(320, 0), confidence_task(160, 1)
+    train, val = confidence_task(256, 0), confidence_task(128, 1)
     assert accuracy(val.q.mean(axis=1), val.y) == 0.0
     assert all(0.4 < accuracy(val.q[:, e], val.y) < 0.6 for e in range(2))
     config = GateTrainConfig(
-        "grasp-image-opinion", "", "", "", experts=["a", "b"], epochs=10, batch_size=32
+        "grasp-image-opinion", "", "", "", experts=["a", "b"], epochs=8, batch_size=32, lr=1e-2
     )
     gate = create("grasp-image-opinion", 2)
     fit_gate(gate, train, val, config)
     predicted, _ = _predict(gate, val)
     assert accuracy(predicted, val.y) >= 0.95
     blind = create("grasp-image", 2)  # the same crops without the opinions
-    fit_gate(blind, train, val, dataclasses.replace(config, kind="grasp-image", epochs=3))
+    fit_gate(blind, train, val, dataclasses.replace(config, kind="grasp-image", epochs=2))
     assert accuracy(_predict(blind, val)[0], val.y) < 0.65

@@ -16,17 +16,24 @@ from typing import Any
 import numpy as np
 
 from ecnn.experts.base import Expert
+from ecnn.sim.conditions import CONDITIONS, GROUPS
 
 FIRST = "opaque"
-"""The condition listed first: the one the experts' sources show."""
+"""The condition the experts' sources show."""
 MAJORITY = 0.5
 """A gate routes a condition to the RGB-using experts when they get more than this weight."""
 
 
 def condition_order(names: Iterable[str]) -> list[str]:
-    """The conditions present, ``opaque`` first, then by name."""
-    names = set(names)
-    return sorted(names, key=lambda c: (c != FIRST, c))
+    """The conditions present, in the simulator's order (``opaque``, the depth-hostile, the
+    RGB-hostile conditions), unknown names last by name."""
+    known = {c: k for k, c in enumerate(CONDITIONS)}
+    return sorted(set(names), key=lambda c: (known.get(c, len(known)), c))
+
+
+def group_of(condition: str) -> str:
+    """The group of a condition (``opaque``, ``depth-hostile``, ``rgb-hostile``; ``other``)."""
+    return next((g for g, members in GROUPS.items() if condition in members), "other")
 
 
 def by_condition(
@@ -36,11 +43,13 @@ def by_condition(
     y: np.ndarray,
     rows: Callable[[np.ndarray], list[dict[str, Any]]],
     spread: Callable[[np.ndarray], dict[str, Any]],
+    order: Sequence[str] | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """Per condition (per-grasp ``condition``) its counts, ``rows(where)`` and the experts'
-    diversity ``spread(where)`` on its grasps."""
+    """Per condition (per-grasp ``condition``; in ``order``, default :func:`condition_order`)
+    its counts, ``rows(where)`` and the experts' diversity ``spread(where)`` on its grasps."""
     out = {}
-    for c in condition_order(condition.tolist()):
+    present = set(condition.tolist())
+    for c in [c for c in order if c in present] if order else condition_order(present):
         where = condition == c
         out[c] = {
             "grasps": int(where.sum()),
@@ -51,6 +60,15 @@ def by_condition(
             "diversity": spread(where),
         }
     return out
+
+
+def by_group(condition: np.ndarray, *args: Any, **kwargs: Any) -> dict[str, dict[str, Any]]:
+    """:func:`by_condition` over the groups of :data:`~ecnn.sim.conditions.GROUPS` (empty
+    where all grasps are of one group)."""
+    groups = np.asarray([group_of(c) for c in condition.tolist()])
+    if len(set(groups.tolist())) < 2:
+        return {}
+    return by_condition(groups, *args, order=[*GROUPS, "other"], **kwargs)
 
 
 def rgb_experts(experts: Sequence[Expert]) -> list[str]:
@@ -76,8 +94,9 @@ def routing(conditions: dict[str, dict[str, Any]], rgb: list[str]) -> dict[str, 
     return {"rgb_experts": rgb, "rgb_weight": weight, "routes_to_rgb": routes}
 
 
-def _columns(result: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
-    return [("overall", result), *result.get("conditions", {}).items()]
+def _columns(result: dict[str, Any], parts: str = "conditions") -> list[tuple[str, dict[str, Any]]]:
+    """``overall`` and the evaluation's ``parts`` (``conditions`` or ``groups``)."""
+    return [("overall", result), *result.get(parts, {}).items()]
 
 
 def _short(value: float | None, ci: list[float] | None, signed: bool = False) -> str:
@@ -87,10 +106,13 @@ def _short(value: float | None, ci: list[float] | None, signed: bool = False) ->
     return text if ci is None else f"{text} [{ci[0]:.2f}, {ci[1]:.2f}]"
 
 
-def condition_table(result: dict[str, Any], key: str = "accuracy") -> str:
+def condition_table(
+    result: dict[str, Any], key: str = "accuracy", parts: str = "conditions"
+) -> str:
     """Markdown: every row's ``key`` (``accuracy`` or ``vs_best_expert``) and 95 % interval,
-    overall and per condition; a header line gives each column's grasps and scenes."""
-    columns = _columns(result)
+    overall and per condition (``parts="groups"``: per group); the header gives each column's
+    grasps and scenes."""
+    columns = _columns(result, parts)
     names = [r["name"] for r in result["rows"] if key in r]
     head = [f"{c} ({part['grasps']} grasps, {part['scenes']} scenes)" for c, part in columns]
     lines = ["| | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
@@ -155,7 +177,7 @@ def diversity_text(result: dict[str, Any]) -> str:
     """Markdown: the share of grasps where the best expert is wrong and another right, overall
     and per condition."""
     lines = ["| | share [95 % interval] |", "|---|---|"]
-    for c, part in _columns(result):
+    for c, part in [*_columns(result, "groups")[1:], *_columns(result)]:
         d = part.get("diversity")
         if d:
             lines.append(f"| {c} | {_short(d['share'], d['share_ci'])} |")
@@ -167,7 +189,9 @@ def scorecard_text(result: dict[str, Any]) -> str:
     if len(result.get("conditions", {})) < 2:
         return ""
     parts = [
-        "Accuracy per condition (95 % interval over test objects):",
+        "Accuracy per group of conditions (95 % interval over test objects):",
+        condition_table(result, parts="groups") if result.get("groups") else "",
+        "Accuracy per condition:",
         condition_table(result),
         "Δ accuracy vs the best expert per condition (paired, 95 % interval):",
         condition_table(result, "vs_best_expert"),

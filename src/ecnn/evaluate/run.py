@@ -11,7 +11,9 @@ expert is; beside it the oracle of {best expert, always-fail} shows how much of 
 expert that never says "success" would give. Baselines (for example the best expert fine-tuned
 on the gate-train data) are scored beside them and compared the same way. The diversity figure
 is the share of grasps on which the best expert is wrong and at least one other (calibrated)
-expert is right, overall and per object.
+expert is right, overall and per object. Every row and the diversity are also given per scene
+condition and per group of conditions (opaque, depth-hostile, RGB-hostile), with the weight
+each gate puts on the RGB-using experts there (see :mod:`ecnn.evaluate.conditions`).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from ecnn.data import open_dataset
 from ecnn.data.base import GraspDataset
 from ecnn.ensemble import Ensemble, load_ensembles
 from ecnn.errors import ConfigError
-from ecnn.evaluate.conditions import by_condition, rgb_experts, routing
+from ecnn.evaluate.conditions import by_condition, by_group, rgb_experts, routing
 from ecnn.evaluate.metrics import METRICS, accuracy, bootstrap, paired_difference, summarize
 from ecnn.evaluate.provenance import footnotes, gate_provenance, leak_check, mark, row_flags
 from ecnn.evaluate.usage import gate_usage
@@ -270,9 +272,8 @@ def evaluate(
         "leak_guard": leak,
         "diversity": spread(np.ones(len(seen.y), bool)),
     }
-    result["conditions"] = by_condition(
-        seen.condition, seen.scene, seen.objects, seen.y, rows, spread
-    )
+    parts = (seen.condition, seen.scene, seen.objects, seen.y, rows, spread)
+    result["conditions"], result["groups"] = by_condition(*parts), by_group(*parts)
     result["routing"] = routing(result["conditions"], rgb_experts(ensembles[0].experts))
     if detection:
         result["detection"] = _detection(dataset, ensembles[0], seen.per_scene)
