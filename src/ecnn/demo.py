@@ -27,7 +27,6 @@ from ecnn.cache import ExpertCache
 from ecnn.data import open_dataset
 from ecnn.ensemble import Ensemble
 from ecnn.errors import ConfigError
-from ecnn.evaluate.conditions import scorecard_text
 from ecnn.evaluate.figures import accuracy_bars, diversity_bars, gate_weights
 from ecnn.evaluate.provenance import leak_check
 from ecnn.evaluate.run import (
@@ -36,10 +35,9 @@ from ecnn.evaluate.run import (
     evaluate,
     gate_provenances,
     gate_records,
-    table,
-    usage_table,
     validation_choice,
 )
+from ecnn.evaluate.tables import scorecard_text, table, usage_table
 from ecnn.experts import Expert, bundled_weights, create
 from ecnn.experts.registry import DEFAULT_WEIGHTS
 from ecnn.fileio import write_json
@@ -61,7 +59,7 @@ COMBINERS = (
     ("grasp-image", False),
     ("average", True),
     ("stacking", False),
-    ("grasp-image-opinion", True),
+    ("grasp-image-opinion", False),
 )
 """(gate kind, calibrate): the paper's four combiners, then calibrated averaging, stacking and
 the gate beyond the paper that also reads the experts' calibrated opinions."""
@@ -128,7 +126,8 @@ def domains(
     return deployment, control
 
 
-def _experts() -> list[Expert]:
+def bundled_experts() -> list[Expert]:
+    """The bundled experts, each from its own source domain."""
     missing = [n for n in EXPERTS if DEFAULT_WEIGHTS not in bundled_weights(n)]
     if missing:
         raise ConfigError(f"no bundled {DEFAULT_WEIGHTS} weights for {missing}; run `make weights`")
@@ -268,7 +267,7 @@ def run_demo(
     command = f"ecnn demo{' --quick' if quick else ''} --out {out} --seed {seed}"
     stages = Stages()
     deployment, control = domains(sensor, appearance, conditions)
-    experts = _experts()
+    experts = bundled_experts()
     main = run_domain(
         out / "deployment",
         deployment,

@@ -10,7 +10,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ecnn.evaluate.run import table, usage_table
+from ecnn.evaluate.tables import (
+    condition_table,
+    condition_usage_table,
+    diversity_text,
+    routing_text,
+    table,
+    usage_table,
+)
 from ecnn.fileio import write_bytes
 from ecnn.trial import markdown
 
@@ -84,6 +91,50 @@ def _diversity(ev: dict[str, Any]) -> str:
     )
 
 
+def _per_condition(ev: dict[str, Any]) -> list[str]:
+    """The report's per-condition sections (none where the test scenes have one condition)."""
+    parts = ev.get("conditions", {})
+    if len(parts) < 2:
+        return []
+    scenes = ", ".join(f"{c} {p['scenes']}" for c, p in parts.items())
+    lines = [
+        "## Accuracy per condition",
+        "",
+        f"Test scenes per condition: {scenes}. Each cell is the row's accuracy on that "
+        "condition's grasps with its 95 % interval over that condition's test objects; the "
+        "best expert stays the one picked overall.",
+        "",
+    ]
+    if ev.get("groups"):
+        lines += [condition_table(ev, parts="groups"), ""]
+    lines += [
+        condition_table(ev),
+        "",
+        "Paired difference in accuracy from the best expert, per group and condition:",
+        "",
+        *([condition_table(ev, "vs_best_expert", "groups"), ""] if ev.get("groups") else []),
+        condition_table(ev, "vs_best_expert"),
+        "",
+        "## Gate usage per condition",
+        "",
+        "Mean weight of each expert on each condition's test grasps, and the share on the "
+        "experts that read RGB ('routed': more than half of it, and more than on opaque scenes).",
+        "",
+        condition_usage_table(ev),
+        "",
+        routing_text(ev),
+        "",
+        "## Diversity per condition",
+        "",
+        "Share of test grasps on which the best expert is wrong and another calibrated expert "
+        "right: the room an input-dependent gate has, per group and condition.",
+        "",
+        diversity_text(ev),
+        "",
+    ]
+    return lines
+
+
 def _markdown(result: dict[str, Any], figures: list[Path]) -> str:
     ev, tr = result["evaluation"], result["trials"]
     control = result.get("control")
@@ -120,6 +171,7 @@ def _markdown(result: dict[str, Any], figures: list[Path]) -> str:
         "",
         _diversity(ev),
         "",
+        *_per_condition(ev),
     ]
     if control:
         cev = control["evaluation"]

@@ -13,8 +13,9 @@ from ecnn.cli import main
 from ecnn.data.store import SceneStore, SceneWriter
 from ecnn.ensemble import Ensemble
 from ecnn.errors import ConfigError, OverlapError
-from ecnn.evaluate.conditions import routing, routing_text, scorecard_text
-from ecnn.evaluate.run import evaluate, table, usage_table
+from ecnn.evaluate.conditions import routing
+from ecnn.evaluate.run import evaluate
+from ecnn.evaluate.tables import routing_text, scorecard_text, table, usage_table
 from ecnn.evaluate.usage import gate_usage
 from ecnn.experts import create
 from ecnn.experts.registry import save_weights

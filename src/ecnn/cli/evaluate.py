@@ -12,9 +12,9 @@ from ecnn.cli.common import add_command
 def _evaluate(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     from ecnn.data import open_dataset
     from ecnn.ensemble import Ensemble
-    from ecnn.evaluate.conditions import scorecard_text
     from ecnn.evaluate.figures import accuracy_bars, diversity_bars, gate_weights
-    from ecnn.evaluate.run import ensemble_files, evaluate, table, usage_table
+    from ecnn.evaluate.run import ensemble_files, evaluate
+    from ecnn.evaluate.tables import scorecard_text, table, usage_table
     from ecnn.fileio import read_json, write_bytes, write_json
 
     result = evaluate(

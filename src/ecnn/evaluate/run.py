@@ -33,7 +33,7 @@ from ecnn.ensemble import Ensemble, load_ensembles
 from ecnn.errors import ConfigError
 from ecnn.evaluate.conditions import by_condition, by_group, rgb_experts, routing
 from ecnn.evaluate.metrics import METRICS, accuracy, bootstrap, paired_difference, summarize
-from ecnn.evaluate.provenance import footnotes, gate_provenance, leak_check, mark, row_flags
+from ecnn.evaluate.provenance import gate_provenance, leak_check, row_flags
 from ecnn.evaluate.usage import gate_usage
 from ecnn.experts.base import Expert, GenerativeExpert
 from ecnn.fileio import read_json
@@ -351,60 +351,3 @@ def _detection(
                 truths.append(GraspBatch.from_rectangles(positives))
         out[e.name] = detection_accuracy(preds, truths, k=1) if preds else float("nan")
     return out
-
-
-def _cell(value: float | None, ci: list[float] | None, signed: bool = False) -> str:
-    if value is None:
-        return ""
-    text = f"{value:+.3f}" if signed else f"{value:.3f}"
-    return text if ci is None else f"{text} [{ci[0]:.3f}, {ci[1]:.3f}]"
-
-
-def table(result: dict[str, Any]) -> str:
-    """The accuracy table as Markdown (value and 95 % interval per metric), the paired
-    difference of each combiner against the best expert, and notes on the marks."""
-    metrics = list(METRICS)
-    head = [*metrics, "Δ accuracy vs best expert"]
-    lines = ["| | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
-    best = result["best_expert"]
-    on_test = result["best_expert_selected_on"] == ON_TEST
-    for row in result["rows"]:
-        name = mark(row)
-        if row["name"] == best:
-            name += " (best expert*)" if on_test else " (best expert)"
-        elif row["kind"] == "oracle":
-            name += " (calibrated)" if row["calibrated"] else " (uncalibrated)"
-        cells = [_cell(row.get(m), row.get(f"{m}_ci")) for m in metrics]
-        cells.append(_cell(row.get("vs_best_expert"), row.get("vs_best_expert_ci"), True))
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    where = (
-        "* picked on the test set (no ensemble card records validation accuracies): "
-        "optimistic for the expert"
-        if on_test
-        else "picked on the gates' validation objects"
-    )
-    lines += ["", f"Best expert: {best}, {where}.", *footnotes(result["leak_guard"])]
-    return "\n".join(lines)
-
-
-def usage_table(result: dict[str, Any]) -> str:
-    """Gate usage as Markdown: per expert mean weight and top-expert share, the share of tied
-    grasps, mean entropy and the scenes that mix top experts."""
-    names = result["experts"]
-    head = [*names, "tied", "entropy (max)", "mixed scenes"]
-    lines = [
-        "| gate | " + " | ".join(head) + " |",
-        "|---" * (len(head) + 1) + "|",
-    ]
-    for row in result["rows"]:
-        u = row.get("gate_usage")
-        if u is None:
-            continue
-        cells = [f"{u['mean_weight'][n]:.2f} ({u['top_share'][n]:.0%})" for n in names]
-        cells += [
-            f"{u['tied_share']:.0%}",
-            f"{u['entropy']:.3f} ({u['entropy_max']:.3f})",
-            f"{u['mixed_scenes']}/{u['scenes']}",
-        ]
-        lines.append(f"| {row['name']} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)

@@ -26,9 +26,16 @@ def baselines_to_finetune(best: str | None) -> list[str]:
 
 
 def finetune(
-    name: str, gate_data: Path, out: Path, epochs: int, seed: int, command: str
+    name: str,
+    gate_data: Path,
+    out: Path,
+    epochs: int,
+    seed: int,
+    command: str,
+    objects: str | None = None,
 ) -> tuple[Expert, dict[str, Any]]:
-    """The bundled expert ``name`` fine-tuned on the gate-train grasps' physics labels."""
+    """The bundled expert ``name`` fine-tuned on the gate-train grasps' physics labels (of the
+    ``objects`` spec only, when given)."""
     config = TrainConfig(
         expert=name,
         data=str(gate_data),
@@ -40,6 +47,7 @@ def finetune(
         patience=3,
         val_fraction=0.2,
         label="physics",
+        objects=objects,
         init=str(resolve_weights(name, DEFAULT_WEIGHTS).file),
         command=command,
     )

@@ -1,0 +1,169 @@
+"""How many labels a user needs: GrImECNN against the two fine-tuned single-model baselines
+(the best expert and GR-ConvNet) when only 25, 50, 100 or 150 gate-train scenes of the mixed
+world are labelled, scored on the same unseen test objects.
+
+    python benchmarks/label_budget.py --demo runs/demo [--budgets 25,50,100,150]
+        [--out runs/label-budget] [--plot docs/label-budget.png]
+
+It reuses a finished ``ecnn demo`` run's deployment data and expert-output caches (the
+mixed-world gate-train and test sets), so only the gates and the fine-tuning run. A budget of
+``n`` scenes takes whole gate-train objects, in a seeded order, until ``n`` scenes are covered;
+each model splits them object-wise into training and validation (0.8 / 0.2) exactly as the
+demo does, and the best expert is picked on that budget's validation objects. Intervals are
+the evaluation's 95 % cluster-bootstrap intervals over test objects. Prints JSON and draws
+test accuracy against the label budget.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from ecnn.data import open_dataset
+from ecnn.demo import EXPERTS, FULL
+from ecnn.errors import ConfigError
+from ecnn.evaluate.run import evaluate, validation_choice
+from ecnn.experts.registry import DEFAULT_WEIGHTS
+from ecnn.fileio import atomic_path
+from ecnn.train.baselines import RGBD_BASELINE, baselines_to_finetune, finetune
+from ecnn.train.gates import GateTrainConfig, train_gate
+
+GATE = "grasp-image"
+"""GrImECNN, the paper's gate."""
+
+
+def budget_objects(object_ids: list[str], scenes: int, seed: int) -> tuple[list[str], int]:
+    """Whole objects, in a seeded order, until they cover at least ``scenes`` scenes; returns
+    them and the scenes they cover."""
+    counts: dict[str, int] = {}
+    for o in object_ids:
+        counts[o] = counts.get(o, 0) + 1
+    order = np.random.default_rng(seed).permutation(sorted(counts))
+    chosen, covered = [], 0
+    for o in order:
+        if covered >= scenes:
+            break
+        chosen.append(str(o))
+        covered += counts[o]
+    return chosen, covered
+
+
+def run_budget(demo: Path, out: Path, scenes: int, args: argparse.Namespace) -> dict[str, Any]:
+    """Train GrImECNN and the fine-tuned baselines on ``scenes`` gate-train scenes; their rows
+    on the test set."""
+    data = demo / "deployment" / "data"
+    caches = demo / "deployment" / "cache"
+    gate_data = data / "gate-train"
+    objects, covered = budget_objects(
+        [str(o) for o in open_dataset(gate_data).object_ids], scenes, args.seed
+    )
+    spec = ",".join(objects)
+    folder = out / f"{scenes}"
+    t0 = time.perf_counter()
+    card = train_gate(
+        GateTrainConfig(
+            GATE,
+            str(gate_data),
+            str(caches / "gate-train"),
+            str(folder / "ensemble" / f"{GATE}.safetensors"),
+            experts=list(EXPERTS),
+            weights=DEFAULT_WEIGHTS,
+            objects=spec,
+            epochs=args.gate_epochs,
+            seed=args.seed,
+            command="benchmarks/label_budget.py",
+        )
+    )
+    best = validation_choice([{"training": card}], EXPERTS)
+    baselines = {}
+    for name in baselines_to_finetune(best):
+        epochs = args.rgbd_epochs if name == RGBD_BASELINE else args.finetune_epochs
+        expert, _ = finetune(
+            name, gate_data, folder / "finetuned", epochs, args.seed, "label_budget", objects=spec
+        )
+        baselines[f"{name}-finetuned"] = expert
+    result = evaluate(
+        data / "test",
+        [folder / "ensemble"],
+        cache=caches / "test",
+        rounds=args.rounds,
+        seed=args.seed,
+        detection=False,
+        baselines=baselines,
+    )
+    keep = {GATE, best, *baselines}
+    rows = {
+        r["name"]: {k: r.get(k) for k in ("accuracy", "accuracy_ci", "vs_best_expert")}
+        for r in result["rows"]
+        if r["name"] in keep
+    }
+    return {
+        "budget": scenes,
+        "scenes": covered,
+        "objects": len(objects),
+        "best_expert": best,
+        "rows": rows,
+        "test_grasps": result["grasps"],
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
+
+
+def plot(results: list[dict[str, Any]], path: Path) -> Path:
+    """Test accuracy against the label budget, one line per model, 95 % intervals as bars."""
+    series: dict[str, list[tuple[int, float, list[float]]]] = {}
+    for r in results:
+        for name, row in r["rows"].items():
+            label = "best expert (frozen)" if name == r["best_expert"] else name
+            label = "GrImECNN (grasp-image)" if name == GATE else label
+            series.setdefault(label, []).append((r["scenes"], row["accuracy"], row["accuracy_ci"]))
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
+    for k, (label, points) in enumerate(sorted(series.items())):
+        x = np.array([p[0] for p in points]) * (1 + 0.012 * (k - len(series) / 2))
+        y = np.array([p[1] for p in points])
+        err = np.array([[v - p[2][0], p[2][1] - v] for v, p in zip(y, points, strict=True)]).T
+        ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=label)
+    ax.set_xscale("log")
+    ax.set_xticks([r["scenes"] for r in results], [str(r["scenes"]) for r in results])
+    ax.set_xlabel("labelled gate-train scenes of the mixed world")
+    ax.set_ylabel("test accuracy (95 % interval over objects)")
+    ax.set_title(f"{results[0]['test_grasps']} test grasps of unseen objects", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return path
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--demo", required=True, help="a finished `ecnn demo --out` folder")
+    p.add_argument("--budgets", default="25,50,100,150")
+    p.add_argument("--out", default="runs/label-budget")
+    p.add_argument("--plot", default="docs/label-budget.png")
+    p.add_argument("--gate-epochs", type=int, default=FULL.gate_epochs)
+    p.add_argument("--finetune-epochs", type=int, default=FULL.finetune_epochs)
+    p.add_argument("--rgbd-epochs", type=int, default=FULL.rgbd_epochs)
+    p.add_argument("--rounds", type=int, default=1000)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    demo = Path(args.demo)
+    if not (demo / "deployment" / "cache" / "test").is_dir():
+        raise ConfigError(f"--demo {demo}: no deployment caches (run `ecnn demo --out {demo}`)")
+    budgets = [int(b) for b in args.budgets.split(",")]
+    results = [run_budget(demo, Path(args.out), n, args) for n in budgets]
+    doc = {"budgets": results, "plot": str(plot(results, Path(args.plot)))}
+    print(json.dumps(doc, indent=1))
+
+
+if __name__ == "__main__":
+    main()
