@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from ecnn.evaluate.metrics import (
+    METRICS,
+    WEIGHTED,
     accuracy,
     balanced_accuracy,
     bootstrap,
@@ -13,6 +15,8 @@ from ecnn.evaluate.metrics import (
     logloss,
     mcnemar,
     paired_difference,
+    percentile_interval,
+    resample_weights,
     resamples,
     roc_auc,
     summarize,
@@ -118,3 +122,20 @@ def test_exact_mcnemar_on_discordant_pairs():
     assert (t["a_only"], t["b_only"]) == (8, 1)
     assert t["p_value"] == pytest.approx(2 * (9 + 1) / 2**9)  # two-sided binomial, n = 9
     assert mcnemar(a, a)["p_value"] == 1.0
+
+
+def test_weighted_rounds_equal_the_resampled_arrays():
+    rng = np.random.default_rng(7)
+    y = rng.integers(0, 2, 120)
+    y[:10] = 1  # group 0 has successes only: some rounds lack failures
+    q = np.round(rng.uniform(0, 1, 120), 2)
+    groups = np.repeat(np.arange(12), 10)
+    w = resample_weights(groups, 40, 3)
+    picks = resamples(groups, 40, 3)
+    for name, fn in METRICS.items():
+        direct = np.array([fn(q[p], y[p]) for p in picks])
+        assert np.allclose(WEIGHTED[name](q, y, w), direct, equal_nan=True), name
+    s = summarize(q, y, groups, rounds=40, seed=3)
+    assert s["auc_ci"] == pytest.approx(percentile_interval([roc_auc(q[p], y[p]) for p in picks]))
+    one = np.zeros(120, int)  # only failures: AUC undefined in every round
+    assert np.isnan(WEIGHTED["auc"](q, one, w)).all()

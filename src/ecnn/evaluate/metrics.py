@@ -2,7 +2,10 @@
 
 Scenes of one object are not independent, so every interval resamples whole *groups* (the
 evaluation passes object ids): each round draws as many groups as there are, with replacement,
-and keeps all grasps of every drawn group.
+and keeps all grasps of every drawn group. A resample is the same as weighting each grasp by the
+number of times its group was drawn, so the metrics of all rounds are computed at once from a
+``(rounds, N)`` weight matrix (:func:`resample_weights`, :data:`WEIGHTED`), the same draws and
+values as the resampled arrays give.
 """
 
 from __future__ import annotations
@@ -78,6 +81,67 @@ def percentile_interval(stats: list[float], level: float = LEVEL) -> list[float]
     return [float(np.percentile(s, tail)), float(np.percentile(s, 100 - tail))]
 
 
+def resample_weights(groups: np.ndarray, rounds: int, seed: int) -> np.ndarray:
+    """``(rounds, N)``: how often each grasp's group is drawn in each round (the draws of
+    :func:`resamples`)."""
+    _, inverse = np.unique(np.asarray(groups), return_inverse=True)
+    n = int(inverse.max()) + 1
+    rng = np.random.default_rng(seed)
+    counts = np.stack([np.bincount(rng.integers(0, n, n), minlength=n) for _ in range(rounds)])
+    return counts[:, inverse].astype(np.float64)
+
+
+def _ratio(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(b > 0, a / np.where(b > 0, b, 1), np.nan)
+
+
+def _w_accuracy(q: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    return _ratio(w @ ((q >= THRESHOLD) == (y == 1)), w.sum(axis=1))
+
+
+def _w_balanced_accuracy(q: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    said, real = q >= THRESHOLD, y == 1
+    recalls = np.stack(
+        [_ratio(w @ (said & real), w @ real), _ratio(w @ (~said & ~real), w @ ~real)]
+    )
+    return np.nanmean(recalls, axis=0)
+
+
+def _w_auc(q: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    order = np.argsort(q, kind="stable")
+    _, starts = np.unique(q[order], return_index=True)
+    real = (y == 1)[order]
+    ws = w[:, order]
+    pos = np.add.reduceat(ws * real, starts, axis=1)
+    neg = np.add.reduceat(ws * ~real, starts, axis=1)
+    below = np.cumsum(neg, axis=1) - neg
+    return _ratio((pos * (below + 0.5 * neg)).sum(axis=1), pos.sum(axis=1) * neg.sum(axis=1))
+
+
+def _w_logloss(q: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    p = np.clip(q, 1e-6, 1 - 1e-6)
+    return _ratio(w @ np.where(y == 1, -np.log(p), -np.log1p(-p)), w.sum(axis=1))
+
+
+def _w_ece(q: np.ndarray, y: np.ndarray, w: np.ndarray, bins: int = 10) -> np.ndarray:
+    which = np.clip(np.digitize(q, np.linspace(0, 1, bins + 1)[1:-1]), 0, bins - 1)
+    gap = sum(
+        np.abs(w[:, m] @ (q[m] - (y[m] == 1))) for b in range(bins) if (m := which == b).any()
+    )
+    return _ratio(np.asarray(gap, dtype=np.float64) + 0 * w[:, 0], w.sum(axis=1))
+
+
+WEIGHTED: dict[str, Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]] = {
+    "accuracy": _w_accuracy,
+    "balanced_accuracy": _w_balanced_accuracy,
+    "auc": _w_auc,
+    "log_loss": _w_logloss,
+    "ece": _w_ece,
+}
+"""Each metric of :data:`METRICS` on every round at once: ``(q, y, weights (R, N)) -> (R,)``."""
+
+
 def bootstrap(
     metric: Callable[[np.ndarray, np.ndarray], float],
     q: np.ndarray,
@@ -102,8 +166,12 @@ def paired_difference(
 ) -> tuple[float, list[float]]:
     """``metric(a) - metric(b)`` on the same grasps and its paired cluster-bootstrap interval
     (both scored on the same resampled groups in every round)."""
-    picks = resamples(groups, rounds, seed)
     value = metric(q_a, y) - metric(q_b, y)
+    name = next((k for k, fn in METRICS.items() if fn is metric), None)
+    if name is not None:
+        w, fn = resample_weights(groups, rounds, seed), WEIGHTED[name]
+        return value, percentile_interval(list(fn(q_a, y, w) - fn(q_b, y, w)))
+    picks = resamples(groups, rounds, seed)
     return value, percentile_interval([metric(q_a[p], y[p]) - metric(q_b[p], y[p]) for p in picks])
 
 
@@ -112,11 +180,11 @@ def summarize(
 ) -> dict[str, float | list[float]]:
     """Every metric of :data:`METRICS` as ``NAME`` and its 95 % interval as ``NAME_ci``."""
     q, y = np.asarray(q, dtype=np.float64), np.asarray(y)
-    picks = resamples(groups, rounds, seed)
+    w = resample_weights(groups, rounds, seed)
     out: dict[str, float | list[float]] = {}
     for name, fn in METRICS.items():
         out[name] = fn(q, y)
-        out[f"{name}_ci"] = percentile_interval([fn(q[p], y[p]) for p in picks])
+        out[f"{name}_ci"] = percentile_interval(list(WEIGHTED[name](q, y, w)))
     return out
 
 
