@@ -6,7 +6,10 @@ world are labelled, scored on the same unseen test objects.
         [--out runs/label-budget] [--plot docs/label-budget.png]
 
 It reuses a finished ``ecnn demo`` run's deployment data and expert-output caches (the
-mixed-world gate-train and test sets), so only the gates and the fine-tuning run. A budget of
+mixed-world gate-train and test sets), so only the gates and the fine-tuning run; where the
+largest budget exceeds the demo's gate-train scenes, the set is continued in place with the
+demo's own settings and seed (the same scenes a larger demo would have drawn) and its cache
+completed. A budget of
 ``n`` scenes takes whole gate-train objects, in a seeded order, until ``n`` scenes are covered;
 each model splits them object-wise into training and validation (0.8 / 0.2) exactly as the
 demo does, and the best expert is picked on that budget's validation objects. Intervals are
@@ -28,12 +31,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from ecnn.cache import ExpertCache
 from ecnn.data import open_dataset
-from ecnn.demo import EXPERTS, FULL
+from ecnn.demo import EXPERTS, FULL, QUICK, bundled_experts
 from ecnn.errors import ConfigError
 from ecnn.evaluate.run import evaluate, validation_choice
 from ecnn.experts.registry import DEFAULT_WEIGHTS
-from ecnn.fileio import atomic_path
+from ecnn.fileio import atomic_path, read_json
+from ecnn.sim.generate import generate
+from ecnn.sim.scene import SceneConfig
+from ecnn.sim.sensors import sensor_model
 from ecnn.train.baselines import RGBD_BASELINE, baselines_to_finetune, finetune
 from ecnn.train.gates import GateTrainConfig, train_gate
 
@@ -55,6 +62,30 @@ def budget_objects(object_ids: list[str], scenes: int, seed: int) -> tuple[list[
         chosen.append(str(o))
         covered += counts[o]
     return chosen, covered
+
+
+def top_up(demo: Path, scenes: int, workers: int) -> int:
+    """Continue the demo's gate-train set to ``scenes`` scenes (its generation settings and
+    seed, read from ``demo.json``) and complete its cache; returns the scenes it has."""
+    result = read_json(demo / "demo.json")
+    gate_data = demo / "deployment" / "data" / "gate-train"
+    have = len(open_dataset(gate_data))
+    if have < scenes:
+        domain = result["domain"]
+        camera = SceneConfig(
+            sensor=sensor_model(domain["sensor"]),
+            appearance=domain["appearance"],
+            conditions=domain["conditions"],
+        )
+        size = QUICK if result["quick"] else FULL
+        generate(
+            gate_data, "gate-train", scenes, size.grasps_per_scene, seed=result["seed"],
+            workers=workers, robot=domain["robot"], scene=camera, dense=0,
+        )  # fmt: skip
+    ExpertCache(demo / "deployment" / "cache" / "gate-train", open_dataset(gate_data)).build(
+        bundled_experts()
+    )
+    return len(open_dataset(gate_data))
 
 
 def run_budget(demo: Path, out: Path, scenes: int, args: argparse.Namespace) -> dict[str, Any]:
@@ -155,11 +186,13 @@ def main() -> None:
     p.add_argument("--rgbd-epochs", type=int, default=FULL.rgbd_epochs)
     p.add_argument("--rounds", type=int, default=1000)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2, help="simulation workers of the top-up")
     args = p.parse_args()
     demo = Path(args.demo)
     if not (demo / "deployment" / "cache" / "test").is_dir():
         raise ConfigError(f"--demo {demo}: no deployment caches (run `ecnn demo --out {demo}`)")
     budgets = [int(b) for b in args.budgets.split(",")]
+    top_up(demo, max(budgets), args.workers)
     results = [run_budget(demo, Path(args.out), n, args) for n in budgets]
     doc = {"budgets": results, "plot": str(plot(results, Path(args.plot)))}
     print(json.dumps(doc, indent=1))

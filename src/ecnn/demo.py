@@ -95,9 +95,10 @@ class DemoSize:
     control_scenes: tuple[int, int]
 
 
-FULL = DemoSize(150, 96, 16, 25, 1000, "trial", 9, 6, 2, (60, 48))
-"""96 x 16 = 1,536 deployment test grasps, 10 trial objects x 9 poses = 90 trials per policy."""
-QUICK = DemoSize(18, 12, 12, 3, 100, "cube,duck", 1, 1, 1, (9, 6))
+FULL = DemoSize(120, 96, 16, 20, 1000, "trial", 9, 4, 1, (48, 40))
+"""96 x 16 = 1,536 deployment test grasps, 10 trial objects x 9 poses = 90 trials per policy;
+120 x 16 = 1,920 labelled gate-train grasps; the control 48 + 40 scenes (640 test grasps)."""
+QUICK = DemoSize(16, 12, 12, 3, 100, "cube,duck", 1, 1, 1, (8, 6))
 
 
 def domains(
