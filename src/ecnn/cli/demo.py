@@ -41,4 +41,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of every step (default 0)")
     p.add_argument("--workers", type=int, default=2, help="simulation worker processes (2)")
     add_sensor_arguments(p)
-    p.set_defaults(sensor="realsense")  # the deployment domain's camera
+    p.set_defaults(sensor="realsense", conditions="mixed")  # the deployment domain: mixed world
