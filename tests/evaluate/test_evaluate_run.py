@@ -268,3 +268,23 @@ def test_routing_needs_the_majority_and_more_than_on_opaque():
     assert "routes transparent objects" in routing_text(result)
     r = routing({"opaque": part(0.8), "transparent": part(0.6)}, ["rgb"])
     assert r["routes_to_rgb"]["grasp-image"] == {"transparent": False}  # less than on opaque
+
+
+def test_baselines_are_rows_of_every_table(setup):
+    tuned = create("gqcnn")
+    result = evaluate(
+        setup / "test",
+        [setup / "ens"],
+        cache=setup / "test" / "cache",
+        rounds=20,
+        baselines={"gqcnn-finetuned": tuned},
+    )
+    ds = SceneStore(setup / "test")
+    q = np.concatenate([tuned.score(s, s.labelled_grasps()[0]) for s in ds])
+    y = np.concatenate([s.labelled_grasps()[1] for s in ds])
+    row = _rows(result)["gqcnn-finetuned"]
+    assert row["kind"] == "baseline" and "vs_best_expert_ci" in row
+    assert row["accuracy"] == pytest.approx(np.mean((q >= 0.5) == (y == 1)))
+    for part in result["conditions"].values():
+        assert "gqcnn-finetuned" in _rows(part)
+    assert "gqcnn-finetuned" in result["leak_guard"]["models"]

@@ -161,17 +161,24 @@ def _scored(
     """Every expert, combiner, the always-fail baseline and each of ``baselines``, scored on
     the grasps of ``seen`` (the oracles are added per subset by :func:`_rows`)."""
     names = ensembles[0].names
+    combined: list[list[Any]] = [[] for _ in ensembles]
+    tuned: list[list[np.ndarray]] = [[] for _ in baselines]
+    for i, g, qi in seen.per_scene:  # each scene is read once
+        sample = dataset[i]
+        for parts, ens in zip(combined, ensembles, strict=True):
+            parts.append(ens.combine(sample, g, qi))
+        for parts, expert in zip(tuned, baselines.values(), strict=True):
+            parts.append(expert.score(sample, g))
     out = [Scored(n, "expert", seen.q[:, k], row_flags(leak, [n])) for k, n in enumerate(names)]
-    for f, ens in zip(files, ensembles, strict=True):
-        parts = [ens.combine(dataset[i], g, qi) for i, g, qi in seen.per_scene]
+    for f, ens, parts in zip(files, ensembles, combined, strict=True):
         w = None if parts[0].weights is None else np.concatenate([s.weights for s in parts])
         quality = np.concatenate([s.quality for s in parts])
         flags = row_flags(leak, [*names, ens.kind])
         out.append(Scored(ens.kind, "combiner", quality, flags, {"file": str(f)}, True, w))
     out.append(Scored("always-fail", "baseline", np.zeros(len(seen.y)), row_flags(leak, [])))
-    for name, expert in baselines.items():
+    for (name, expert), parts in zip(baselines.items(), tuned, strict=True):
         own = leak_check(dataset.object_ids, [expert], {}, f"--data {data}", allow_overlap)
-        quality = np.concatenate([expert.score(dataset[i], g) for i, g, _ in seen.per_scene])
+        quality = np.concatenate(parts)
         out.append(Scored(name, "baseline", quality, row_flags(own, [expert.name]), {}, True))
         leak["models"][name] = own["models"][expert.name]
     return out
