@@ -220,6 +220,7 @@ def run_domain(
         cache=caches["test"],
         rounds=size.bootstrap_rounds,
         seed=seed,
+        detection=False,  # 3 generative experts' maps per test scene: `ecnn evaluate` has it
         baselines=baselines,
     )
     stages.done(f"{domain.name}: evaluate")

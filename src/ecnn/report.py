@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ecnn.evaluate.conditions import in_order
 from ecnn.evaluate.tables import (
     condition_table,
     condition_usage_table,
@@ -96,7 +97,7 @@ def _per_condition(ev: dict[str, Any]) -> list[str]:
     parts = ev.get("conditions", {})
     if len(parts) < 2:
         return []
-    scenes = ", ".join(f"{c} {p['scenes']}" for c, p in parts.items())
+    scenes = ", ".join(f"{c} {p['scenes']}" for c, p in in_order(parts))
     lines = [
         "## Accuracy per condition",
         "",

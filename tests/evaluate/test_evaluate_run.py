@@ -13,7 +13,7 @@ from ecnn.cli import main
 from ecnn.data.store import SceneStore, SceneWriter
 from ecnn.ensemble import Ensemble
 from ecnn.errors import ConfigError, OverlapError
-from ecnn.evaluate.conditions import routing
+from ecnn.evaluate.conditions import in_order, routing
 from ecnn.evaluate.run import evaluate
 from ecnn.evaluate.tables import routing_text, scorecard_text, table, usage_table
 from ecnn.evaluate.usage import gate_usage
@@ -226,6 +226,10 @@ def test_every_row_per_condition_beside_the_overall_figure(setup):
     assert list(parts) == ["opaque", "transparent", "dim"]  # the simulator's order
     assert list(result["groups"]) == ["opaque", "depth-hostile", "rgb-hostile"]
     assert result["groups"]["depth-hostile"]["rows"] == parts["transparent"]["rows"]
+    read_back = json.loads(json.dumps(result, sort_keys=True))  # as write_json leaves it
+    assert [c for c, _ in in_order(read_back["conditions"])] == list(parts)
+    assert [g for g, _ in in_order(read_back["groups"])] == list(result["groups"])
+    assert scorecard_text(read_back) == scorecard_text(result)
     assert sum(p["grasps"] for p in parts.values()) == result["grasps"]
     assert all(p["scenes"] == 2 and p["grasps"] == 16 for p in parts.values())
     ds = SceneStore(setup / "test")

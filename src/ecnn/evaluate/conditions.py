@@ -31,6 +31,15 @@ def condition_order(names: Iterable[str]) -> list[str]:
     return sorted(set(names), key=lambda c: (known.get(c, len(known)), c))
 
 
+def in_order(parts: dict[str, Any]) -> list[tuple[str, Any]]:
+    """The items of a per-condition or per-group mapping in the simulator's order (a JSON
+    file read back may have sorted them)."""
+    groups = {g: k for k, g in enumerate(GROUPS)}
+    if set(parts) <= set(groups):
+        return sorted(parts.items(), key=lambda item: groups[item[0]])
+    return [(c, parts[c]) for c in condition_order(parts)]
+
+
 def group_of(condition: str) -> str:
     """The group of a condition (``opaque``, ``depth-hostile``, ``rgb-hostile``; ``other``)."""
     return next((g for g, members in GROUPS.items() if condition in members), "other")

@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from ecnn.evaluate.conditions import condition_order
+from ecnn.evaluate.conditions import condition_order, in_order
 from ecnn.evaluate.usage import gate_weights_of, top_experts
 from ecnn.fileio import atomic_path
 
@@ -43,7 +43,7 @@ def accuracy_bars(result: dict[str, Any], path: str | Path) -> Path:
 def diversity_bars(result: dict[str, Any], path: str | Path) -> Path:
     """Bar chart of the diversity share (best expert wrong, another right) with its 95 %
     interval, overall and per scene condition (PNG)."""
-    columns = [("overall", result), *result.get("conditions", {}).items()]
+    columns = [("overall", result), *in_order(result.get("conditions", {}))]
     names = [c for c, _ in columns]
     values = [part["diversity"]["share"] for _, part in columns]
     err = [

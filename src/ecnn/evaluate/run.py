@@ -119,7 +119,7 @@ def validation_pick(cards: Sequence[dict[str, Any]], kinds: Sequence[str]) -> st
 def _opinions(
     dataset: GraspDataset, ensembles: list[Ensemble], cache: ExpertCache | None
 ) -> Opinions:
-    experts = ensembles[0].experts
+    fingerprints = [e.fingerprint for e in ensembles[0].experts]
     per_scene, qs, ys, objects, scenes, conditions = [], [], [], [], [], []
     for i in tqdm(range(len(dataset)), desc="evaluate", disable=None):
         sample = dataset[i]
@@ -127,7 +127,7 @@ def _opinions(
         if len(grasps) == 0:
             continue
         if cache is not None:
-            q = cache.outputs([e.fingerprint for e in experts], sample.scene_id, grasps)
+            q = cache.outputs(fingerprints, sample.scene_id, grasps)
         else:
             q = ensembles[0].expert_qualities(sample, grasps)
         per_scene.append((i, grasps, q))

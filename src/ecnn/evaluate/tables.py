@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ecnn.evaluate.conditions import FIRST
+from ecnn.evaluate.conditions import FIRST, in_order
 from ecnn.evaluate.metrics import METRICS
 from ecnn.evaluate.provenance import footnotes, mark
 from ecnn.evaluate.run import ON_TEST
@@ -73,7 +73,7 @@ def usage_table(result: dict[str, Any]) -> str:
 
 def _columns(result: dict[str, Any], parts: str = "conditions") -> list[tuple[str, dict[str, Any]]]:
     """``overall`` and the evaluation's ``parts`` (``conditions`` or ``groups``)."""
-    return [("overall", result), *result.get(parts, {}).items()]
+    return [("overall", result), *in_order(result.get(parts, {}))]
 
 
 def _short(value: float | None, ci: list[float] | None, signed: bool = False) -> str:
@@ -111,13 +111,11 @@ def condition_usage_table(result: dict[str, Any]) -> str:
     names = result["experts"]
     route = result.get("routing") or {}
     weight = route.get("rgb_weight", {})
-    varying = [
-        g for g, w in weight.items() if len(w) > 1 and max(w.values()) - min(w.values()) > 0.01
-    ]
+    varying = [g for g, w in weight.items() if max(w.values()) - min(w.values()) > 1e-6]
     head = ["gate", "condition", *names, "RGB-using experts"]
-    lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"] if varying else []
     for gate in varying:
-        for c, part in result["conditions"].items():
+        for c, part in in_order(result["conditions"]):
             u = next((r["gate_usage"] for r in part["rows"] if r["name"] == gate), None)
             if u is None:
                 continue
@@ -130,7 +128,7 @@ def condition_usage_table(result: dict[str, Any]) -> str:
     steady = [g for g in weight if g not in varying]
     if steady:
         lines += ["", f"The same weights in every condition: {', '.join(steady)}."]
-    return "\n".join(lines)
+    return "\n".join(lines).strip()
 
 
 def routing_text(result: dict[str, Any], gate: str = "grasp-image") -> str:
