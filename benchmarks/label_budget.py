@@ -8,8 +8,8 @@ world are labelled, scored on the same unseen test objects.
 It reuses a finished ``ecnn demo`` run's deployment data and expert-output caches (the
 mixed-world gate-train and test sets), so only the gates and the fine-tuning run; where the
 largest budget exceeds the demo's gate-train scenes, the set is continued in place with the
-demo's own settings and seed (the same scenes a larger demo would have drawn) and its cache
-completed. A budget of
+demo's own settings and seed (the same scenes a larger demo would have drawn) and cached anew
+under ``--out``. A budget of
 ``n`` scenes takes whole gate-train objects, in a seeded order, until ``n`` scenes are covered;
 each model splits them object-wise into training and validation (0.8 / 0.2) exactly as the
 demo does, and the best expert is picked on that budget's validation objects. Intervals are
@@ -34,7 +34,7 @@ import numpy as np
 from ecnn.cache import ExpertCache
 from ecnn.data import open_dataset
 from ecnn.demo import EXPERTS, FULL, QUICK, bundled_experts
-from ecnn.errors import ConfigError
+from ecnn.errors import CacheError, ConfigError
 from ecnn.evaluate.run import evaluate, validation_choice
 from ecnn.experts.registry import DEFAULT_WEIGHTS
 from ecnn.fileio import atomic_path, read_json
@@ -64,13 +64,14 @@ def budget_objects(object_ids: list[str], scenes: int, seed: int) -> tuple[list[
     return chosen, covered
 
 
-def top_up(demo: Path, scenes: int, workers: int) -> int:
-    """Continue the demo's gate-train set to ``scenes`` scenes (its generation settings and
-    seed, read from ``demo.json``) and complete its cache; returns the scenes it has."""
+def top_up(demo: Path, scenes: int, out: Path, workers: int) -> Path:
+    """The expert-output cache of the demo's gate-train set, continued to ``scenes`` scenes
+    where it has fewer (its generation settings and seed, read from ``demo.json``); a grown set
+    gets its own cache under ``out``, a cache being bound to its dataset's content."""
     result = read_json(demo / "demo.json")
     gate_data = demo / "deployment" / "data" / "gate-train"
-    have = len(open_dataset(gate_data))
-    if have < scenes:
+    cache = demo / "deployment" / "cache" / "gate-train"
+    if len(open_dataset(gate_data)) < scenes:
         domain = result["domain"]
         camera = SceneConfig(
             sensor=sensor_model(domain["sensor"]),
@@ -82,13 +83,18 @@ def top_up(demo: Path, scenes: int, workers: int) -> int:
             gate_data, "gate-train", scenes, size.grasps_per_scene, seed=result["seed"],
             workers=workers, robot=domain["robot"], scene=camera, dense=0,
         )  # fmt: skip
-    ExpertCache(demo / "deployment" / "cache" / "gate-train", open_dataset(gate_data)).build(
-        bundled_experts()
-    )
-    return len(open_dataset(gate_data))
+    dataset = open_dataset(gate_data)
+    try:
+        ExpertCache(cache, dataset)
+    except CacheError:  # the set has grown since the demo cached it
+        cache = out / "cache" / "gate-train"
+    ExpertCache(cache, dataset).build(bundled_experts())
+    return cache
 
 
-def run_budget(demo: Path, out: Path, scenes: int, args: argparse.Namespace) -> dict[str, Any]:
+def run_budget(
+    demo: Path, cache: Path, out: Path, scenes: int, args: argparse.Namespace
+) -> dict[str, Any]:
     """Train GrImECNN and the fine-tuned baselines on ``scenes`` gate-train scenes; their rows
     on the test set."""
     data = demo / "deployment" / "data"
@@ -104,7 +110,7 @@ def run_budget(demo: Path, out: Path, scenes: int, args: argparse.Namespace) -> 
         GateTrainConfig(
             GATE,
             str(gate_data),
-            str(caches / "gate-train"),
+            str(cache),
             str(folder / "ensemble" / f"{GATE}.safetensors"),
             experts=list(EXPERTS),
             weights=DEFAULT_WEIGHTS,
@@ -192,8 +198,9 @@ def main() -> None:
     if not (demo / "deployment" / "cache" / "test").is_dir():
         raise ConfigError(f"--demo {demo}: no deployment caches (run `ecnn demo --out {demo}`)")
     budgets = [int(b) for b in args.budgets.split(",")]
-    top_up(demo, max(budgets), args.workers)
-    results = [run_budget(demo, Path(args.out), n, args) for n in budgets]
+    out = Path(args.out)
+    cache = top_up(demo, max(budgets), out, args.workers)
+    results = [run_budget(demo, cache, out, n, args) for n in budgets]
     doc = {"budgets": results, "plot": str(plot(results, Path(args.plot)))}
     print(json.dumps(doc, indent=1))
 
