@@ -153,7 +153,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
     p = add_command(cmds, "gate", _gate, "train a gate (combiner) from the expert-output cache")
-    p.add_argument("kind", help="average, constant, image, grasp-image or stacking")
+    p.add_argument(
+        "kind", help="average, constant, image, grasp-image, grasp-image-opinion or stacking"
+    )
     p.add_argument("--data", required=True, help="gate-train dataset folder")
     p.add_argument("--cache", help="expert-output cache (default DATA/cache)")
     p.add_argument("--out", required=True, help="output ensemble .safetensors (+ .json card)")
