@@ -22,10 +22,7 @@ def _demo(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         appearance=args.appearance,
         conditions=args.conditions,
     )
-    text = (
-        f"{summary_text(result)}\n\nreport: {args.out}/report.md, {args.out}/report.html "
-        f"(timings {result['timings_s']})"
-    )
+    text = f"{summary_text(result)}\n\nreport: {args.out}/report.md, {args.out}/report.html"
     document = {
         "evaluate": result["evaluation"],
         "trial": result["trials"],
@@ -39,9 +36,9 @@ def _demo(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``demo`` command."""
     p = add_command(sub, "demo", _demo, "data, cache, gates, evaluation, Panda trials, report")
-    p.add_argument("--quick", action="store_true", help="a small run (about 3 minutes)")
+    p.add_argument("--quick", action="store_true", help="a small run (at most 2 minutes)")
     p.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     p.add_argument("--seed", type=int, default=0, help="seed of every step (default 0)")
     p.add_argument("--workers", type=int, default=2, help="simulation worker processes (2)")
     add_sensor_arguments(p)
-    p.set_defaults(sensor="realsense")  # the deployment domain's camera
+    p.set_defaults(sensor="realsense", conditions="mixed")  # the deployment domain: mixed world
