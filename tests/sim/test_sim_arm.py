@@ -9,15 +9,16 @@ import pybullet as p
 import pytest
 
 from ecnn.camera import GripperPose
-from ecnn.sim.arm import PandaArm, TrialAbort
-from ecnn.sim.hand import TIP_OFFSET
+from ecnn.sim.arm import STATIC_LINKS, PandaArm, TrialAbort
+from ecnn.sim.hand import TIP_OFFSET, HandSettings
 from ecnn.sim.ik import HAND_LINK, LEFT_FINGER_LINK, RIGHT_FINGER_LINK
 from ecnn.sim.objects import parse_objects
-from ecnn.sim.outcome import Outcome
-from ecnn.sim.scene import SceneConfig, SimScene
+from ecnn.sim.outcome import CLEARANCE, Outcome, clearance
+from ecnn.sim.scene import TIME_STEP, SceneConfig, SimScene
 
 CUBE_AT = (0.08, -0.05)
 CUBE_YAW = 0.4
+SETTINGS = HandSettings()
 
 
 @pytest.fixture(scope="module")
@@ -160,3 +161,29 @@ def test_parked_arm_is_not_in_the_rendered_image() -> None:
     assert not (seg == arm.body).any()
     np.testing.assert_array_equal(depth, depth0)
     np.testing.assert_array_equal(rgb, rgb0)
+
+
+def test_a_miss_is_decided_when_the_fingers_close_empty(world, cube) -> None:
+    _, arm = world
+    pose = GripperPose(np.array([CUBE_AT[0] + 0.09, CUBE_AT[1], 0.015]), CUBE_YAW, 0.06)
+    result = arm.execute(pose, cube)
+    assert result.outcome is Outcome.FAILURE and "without pinching" in result.reason
+    assert result.steps < SETTINGS.hold_steps + 120  # no lift (120 steps) and no hold
+
+
+def test_the_descent_is_simulated_from_where_the_hand_nears_the_cube(world, cube) -> None:
+    scene, arm = world
+    speed = SETTINGS.descend_speed
+    above, target = np.array([*CUBE_AT, 0.095]), np.array([*CUBE_AT, 0.015])
+    path = arm._line(above, target, arm.kinematics.wrist_yaw(target, CUBE_YAW), start=None)
+    arm._fingers(0.015, reset=True)  # narrower than the cube: the fingers land on its top
+    trajectory = arm._trajectory(path, speed)
+    skipped = arm._free_descent(trajectory, speed)
+    gaps = []
+    for q in trajectory[: skipped + 1]:
+        arm._set_joints(q)
+        gaps.append(clearance(scene.client, arm.body, STATIC_LINKS))
+    assert min(gaps) >= CLEARANCE  # nothing touched in the part that is not simulated
+    assert gaps[-1] < CLEARANCE + 2 * 2 * speed * TIME_STEP  # and it goes as far as allowed
+    assert skipped * speed * TIME_STEP > 0.03  # most of the way from 9.5 cm to the 5 cm top
+    arm.park()

@@ -6,8 +6,16 @@ import math
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
-from ecnn.sim.ik import LOWER, UPPER, PandaKinematics, pose_error, top_down_rotation
+from ecnn.sim.ik import (
+    LOWER,
+    UPPER,
+    PandaKinematics,
+    pose_error,
+    top_down_quaternion,
+    top_down_rotation,
+)
 
 
 @pytest.fixture(scope="module")
@@ -33,6 +41,27 @@ def test_pose_error_counts_a_half_turn_as_the_same_grasp() -> None:
     assert same == pytest.approx((3.0, 0.0), abs=1e-6)
     off = pose_error(target, top_down_rotation(0.25), target, top_down_rotation(0.2))
     assert off[1] == pytest.approx(math.degrees(0.05), rel=1e-6)
+
+
+def test_pose_error_is_the_rotation_angle_to_the_nearer_of_the_two_grasps() -> None:
+    rng = np.random.default_rng(0)
+    flip = np.diag([-1.0, -1.0, 1.0])
+    for scale in (1e-4, 1e-2, 1.0, 3.0):
+        for _ in range(50):
+            target = top_down_rotation(rng.uniform(-4, 4))
+            rot = Rotation.from_rotvec(rng.normal(size=3) * scale).as_matrix() @ target
+            angle = min(
+                Rotation.from_matrix(target @ f @ rot.T).magnitude() for f in (np.eye(3), flip)
+            )
+            assert pose_error(np.zeros(3), rot, np.zeros(3), target)[1] == pytest.approx(
+                math.degrees(angle), abs=1e-7
+            )
+
+
+def test_top_down_quaternion_is_the_top_down_rotation() -> None:
+    for yaw in np.linspace(-4, 4, 17):
+        matrix = Rotation.from_quat(top_down_quaternion(yaw)).as_matrix()
+        np.testing.assert_allclose(matrix, top_down_rotation(yaw), atol=1e-9)
 
 
 def test_wrist_yaw_is_the_same_axis_and_centres_joint_7(kinematics) -> None:

@@ -16,14 +16,19 @@ A trial (:meth:`PandaArm.execute`) follows the floating hand's protocol and sett
    ``approach_m`` above the grasp (and 2 cm above the object's top) with the fingers open; any
    contact there makes the trial INVALID. The motors then hold the pose until it has settled
    and the pre-grasp error is measured from the hand's link state.
-2. *Descend* (simulated): straight down to the grasp along a joint trajectory through IK
-   waypoints every :data:`WAYPOINT_SPACING`, streamed to POSITION_CONTROL motors at
-   :data:`JOINT_FORCE`, then held until settled; the grasp error is measured before the fingers
-   close. The descent is guarded: when the hand or a finger lands on something (a contact
-   pushing up), the arm stops there instead of shoving, as a real arm's guarded move does.
-3. *Close* (simulated): both fingers position-controlled to 0 at the finger force and speed.
-4. *Lift* straight up to ``lift_m`` above the grasp height the same way (simulated), then
-   *hold* ``hold_steps`` steps.
+2. *Descend*: straight down to the grasp along a joint trajectory through IK waypoints every
+   :data:`WAYPOINT_SPACING`, streamed to POSITION_CONTROL motors at :data:`JOINT_FORCE`, then
+   held until settled; the grasp error is measured before the fingers close. The stretch in
+   free space is not simulated: the arm is set, moving, to the configuration of the trajectory
+   where it comes within :data:`~ecnn.sim.outcome.CLEARANCE` of another body (conservative
+   advancement), and simulated from there. The descent is guarded: when the hand or a finger
+   lands on something (a contact pushing up), the arm stops there instead of shoving, as a real
+   arm's guarded move does.
+3. *Close* (simulated): both fingers position-controlled to 0 at the finger force and speed,
+   until fingers and object are at rest (at most ``close_steps``). Fingers that closed without
+   pinching the object decide the trial: a failure, no lift.
+4. *Lift* straight up to ``lift_m`` above the grasp height the same way (simulated; a lift that
+   leaves the object behind ends as a failure), then *hold* ``hold_steps`` steps.
 
 Success = the object rose more than ``success_lift_m`` and touches both fingers. An unreachable
 pose, a colliding or unsettled pre-grasp, a lift that does not reach its height (timeouts), a
@@ -39,13 +44,14 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
 
 from ecnn.camera import GripperPose
-from ecnn.sim.hand import MAX_HALF_OPENING, MIN_TIP_HEIGHT, WORKSPACE, HandSettings
+from ecnn.sim.hand import CHECK_EVERY, MAX_HALF_OPENING, MIN_TIP_HEIGHT, WORKSPACE, HandSettings
 from ecnn.sim.ik import (
     ARM_JOINTS,
     FINGER_JOINTS,
@@ -58,7 +64,16 @@ from ecnn.sim.ik import (
     tip_frame,
     top_down_rotation,
 )
-from ecnn.sim.outcome import Outcome, TrialResult
+from ecnn.sim.outcome import (
+    CLEARANCE,
+    DROP_HEIGHT,
+    Outcome,
+    TrialResult,
+    clearance,
+    left_behind,
+    pinched,
+)
+from ecnn.sim.scene import TIME_STEP
 
 BASE_POSITION = (-0.5, 0.0, 0.0)
 PARK = np.array([0.0, -1.3, 0.0, -2.9, 0.0, 1.6, math.pi / 4])
@@ -81,7 +96,13 @@ SETTLE_STEPS = 480
 CONTACT_SETTLE_STEPS = 30
 """Step budget for settling after descending or lifting (contact may hold the arm back)."""
 LIFT_TOLERANCE = 0.02
-CHECK_EVERY = 8
+STATIC_LINKS = (-1, 0)
+"""Links a vertical move of the tip does not move (the base and the heading joint's link)."""
+MIN_CLOSE_STEPS = 16
+FINGER_REST = 0.002
+OBJECT_REST = 0.01
+"""Closing ends once both fingers move slower than FINGER_REST (m/s) and the object slower than
+OBJECT_REST (m/s), at the earliest after MIN_CLOSE_STEPS steps."""
 
 
 @dataclass(frozen=True)
@@ -171,7 +192,12 @@ class PandaArm:
         if not self._settle(path[0], SETTLE_STEPS):
             raise TrialAbort("timeout: the pre-grasp pose did not settle")
         pre = pose_error(*tip_frame(self.client, self.body), above, rot)
-        end, landed = self._follow(path, s.descend_speed, object_body, guarded=True)
+        descent = self._trajectory(path, s.descend_speed)
+        descent = descent[self._free_descent(descent, s.descend_speed) :]
+        moving = (descent[1] - descent[0]) / TIME_STEP if len(descent) > 1 else None
+        self._set_joints(descent[0], moving)  # as if it had been streamed there
+        self._command(descent[0])
+        end, landed = self._follow(descent, object_body, self._landed)
         self._settle(end, CONTACT_SETTLE_STEPS, object_body)
         grasp = pose_error(*tip_frame(self.client, self.body), target, rot)
         return PoseErrors(*pre, *grasp, landed=landed)
@@ -182,42 +208,79 @@ class PandaArm:
         self.last_errors = None
         self._steps = 0
         z0 = self._object_position(object_body)[2]
+        decided = ""
         try:
             self.last_errors = self.approach(pose, object_body)
-            self._fingers(0.0)
-            for _ in range(s.close_steps):
-                self._step(object_body)
-            grasp = self._grasp_point(pose)
-            lifted = grasp + [0.0, 0.0, s.lift_m]
-            here = grasp.copy()
-            here[2] = tip_frame(self.client, self.body)[0][2]
-            current = np.array([st[0] for st in self._joint_states()])
-            yaw = self.kinematics.wrist_yaw(grasp, pose.yaw)
-            path = self._line(here, lifted, yaw, start=current)
-            self._follow(path, s.lift_speed, object_body)
-            self._settle(path[-1], CONTACT_SETTLE_STEPS, object_body)
-            if abs(tip_frame(self.client, self.body)[0][2] - lifted[2]) > LIFT_TOLERANCE:
-                raise TrialAbort("timeout: the arm did not reach its lift height")
-            for _ in range(s.hold_steps):
-                self._step(object_body)
-            self._check(object_body)
+            self._close(object_body)
+            if not pinched(self.client, self.body, FINGER_JOINTS, object_body):
+                decided = "the fingers closed without pinching it"
+            else:
+                decided = self._lift(pose, object_body)
             problem = ""
         except TrialAbort as e:
             problem = str(e)
         rise = float(self._object_position(object_body)[2] - z0)
         if problem:
             result = TrialResult(Outcome.INVALID, rise, self._steps, problem)
-        elif rise > s.success_lift_m and all(
-            p.getContactPoints(self.body, object_body, link, -1, physicsClientId=self.client)
-            for link in (LEFT_FINGER_LINK, RIGHT_FINGER_LINK)
+        elif (
+            not decided
+            and rise > s.success_lift_m
+            and pinched(self.client, self.body, FINGER_JOINTS, object_body)
         ):
             result = TrialResult(Outcome.SUCCESS, rise, self._steps, f"lifted; {self.last_errors}")
         else:
+            early = f" ({decided})" if decided else ""
             result = TrialResult(
-                Outcome.FAILURE, rise, self._steps, f"not lifted; {self.last_errors}"
+                Outcome.FAILURE, rise, self._steps, f"not lifted{early}; {self.last_errors}"
             )
         self.park()
         return result
+
+    def _close(self, object_body: int) -> None:
+        """Close the fingers until they and the object have stopped (at most ``close_steps``)."""
+        self._fingers(0.0)
+        for k in range(1, self.settings.close_steps + 1):
+            self._step(object_body)
+            if k >= MIN_CLOSE_STEPS and k % CHECK_EVERY == 0 and self._closed(object_body):
+                return
+
+    def _lift(self, pose: GripperPose, object_body: int) -> str:
+        """Lift ``lift_m`` straight up and hold; why the grasp failed if that was decided early."""
+        s = self.settings
+        grasp = self._grasp_point(pose)
+        lifted = grasp + [0.0, 0.0, s.lift_m]
+        here = grasp.copy()
+        here[2] = tip_frame(self.client, self.body)[0][2]
+        current = np.array([st[0] for st in self._joint_states()])
+        yaw = self.kinematics.wrist_yaw(grasp, pose.yaw)
+        path = self._line(here, lifted, yaw, start=current)
+        lift = self._trajectory(path, s.lift_speed)
+        _, dropped = self._follow(lift, object_body, self._dropped(object_body), CHECK_EVERY)
+        if dropped:
+            return "the object was left behind"
+        self._settle(path[-1], CONTACT_SETTLE_STEPS, object_body)
+        if abs(tip_frame(self.client, self.body)[0][2] - lifted[2]) > LIFT_TOLERANCE:
+            raise TrialAbort("timeout: the arm did not reach its lift height")
+        for _ in range(s.hold_steps):
+            self._step(object_body)
+        self._check(object_body)
+        return ""
+
+    # --- outcome decided early ------------------------------------------------------------
+    def _closed(self, object_body: int) -> bool:
+        """Whether both fingers and the object have come to rest."""
+        fingers = p.getJointStates(self.body, FINGER_JOINTS, physicsClientId=self.client)
+        speed = np.linalg.norm(p.getBaseVelocity(object_body, physicsClientId=self.client)[0])
+        return all(abs(st[1]) < FINGER_REST for st in fingers) and speed < OBJECT_REST
+
+    def _dropped(self, object_body: int) -> Callable[[], bool]:
+        """A test that the lifted hand has let go of the object: it cannot succeed any more."""
+        start = tip_frame(self.client, self.body)[0][2]
+
+        return lambda: (
+            tip_frame(self.client, self.body)[0][2] > start + DROP_HEIGHT
+            and left_behind(self.client, self.body, object_body)
+        )
 
     # --- motion --------------------------------------------------------------------------
     @staticmethod
@@ -240,24 +303,56 @@ class PandaArm:
             path.append(q)
         return path
 
-    def _follow(
-        self, path: list[np.ndarray], speed: float, check: int | None, guarded: bool = False
-    ) -> tuple[np.ndarray, bool]:
-        """Stream the joint trajectory through ``path`` to the motors, tip moving at ``speed``.
-
-        Returns the configuration the arm was last sent to and whether it landed: the end of
-        ``path``, or, when ``guarded`` and the hand landed on something, where it stopped.
-        """
-        steps = max(1, round(WAYPOINT_SPACING / speed * 240.0))
+    @staticmethod
+    def _trajectory(path: list[np.ndarray], speed: float) -> list[np.ndarray]:
+        """The configurations streamed step by step through the waypoints ``path`` (its first
+        included) so that the tip moves at ``speed``."""
+        steps = max(1, round(WAYPOINT_SPACING / speed / TIME_STEP))
+        out = [path[0]]
         for q0, q1 in itertools.pairwise(path):
-            for k in range(1, steps + 1):
-                self._command(q0 + (q1 - q0) * (k / steps))
-                self._step(check)
-                if guarded and self._landed():
-                    here = np.array([st[0] for st in self._joint_states()])
-                    self._command(here)
-                    return here, True
-        return path[-1], False
+            out += [q0 + (q1 - q0) * (k / steps) for k in range(1, steps + 1)]
+        return out
+
+    def _follow(
+        self,
+        trajectory: list[np.ndarray],
+        check: int | None,
+        stop: Callable[[], bool] | None = None,
+        every: int = 1,
+    ) -> tuple[np.ndarray, bool]:
+        """Command ``trajectory`` (after its first configuration) one configuration per step.
+
+        Returns the configuration the arm was last sent to and whether it stopped early: the
+        end of ``trajectory``, or where it was when ``stop()`` (tested every ``every`` steps)
+        held.
+        """
+        for q in trajectory[1:]:
+            self._command(q)
+            self._step(check)
+            if stop is not None and self._steps % every == 0 and stop():
+                here = np.array([st[0] for st in self._joint_states()])
+                self._command(here)
+                return here, True
+        return trajectory[-1], False
+
+    def _free_descent(self, trajectory: list[np.ndarray], speed: float) -> int:
+        """How many steps of the descent ``trajectory`` touch nothing and need no simulation.
+
+        Conservative advancement: from a configuration whose links (all but the two that a
+        vertical descent does not move) are d from every other body, no link moving at most
+        twice as fast as the tip (``speed``) can touch anything for (d - :data:`CLEARANCE`) /
+        (2 x ``speed`` x TIME_STEP) steps.
+        """
+        per_step = 2.0 * speed * TIME_STEP
+        n = 0
+        while n < len(trajectory) - 1:
+            self._set_joints(trajectory[n])
+            d = clearance(self.client, self.body, STATIC_LINKS)
+            advance = math.floor((d - CLEARANCE) / per_step)
+            if advance < 1:
+                break
+            n = min(n + advance, len(trajectory) - 1)
+        return n
 
     def _landed(self) -> bool:
         """Whether something pushes the hand or a finger up (it landed on it)."""
@@ -282,9 +377,11 @@ class PandaArm:
     def _joint_states(self) -> list:
         return p.getJointStates(self.body, ARM_JOINTS, physicsClientId=self.client)
 
-    def _set_joints(self, q: np.ndarray) -> None:
-        for j, angle in zip(ARM_JOINTS, q, strict=True):
-            p.resetJointState(self.body, j, float(angle), 0.0, physicsClientId=self.client)
+    def _set_joints(self, q: np.ndarray, dq: np.ndarray | None = None) -> None:
+        """Set the arm's joints to ``q`` (moving at ``dq``, default at rest)."""
+        dq = np.zeros(len(q)) if dq is None else dq
+        for j, angle, speed in zip(ARM_JOINTS, q, dq, strict=True):
+            p.resetJointState(self.body, j, float(angle), float(speed), physicsClientId=self.client)
 
     def _command(self, q: np.ndarray) -> None:
         p.setJointMotorControlArray(

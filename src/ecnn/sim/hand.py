@@ -8,6 +8,10 @@ fingertips directly, so a :class:`~ecnn.camera.GripperPose` maps to joint values
 
 A trial: place the open hand above the grasp, descend to the grasp depth, close under force
 control, lift 15 cm, hold. Success = the object rose more than 10 cm and touches both fingers.
+The part of the descent in free space is not simulated: the hand is set (moving) where it comes
+within :data:`~ecnn.sim.outcome.CLEARANCE` of another body, on the same step grid. A trial whose
+fingers close without pinching the object, or whose lift leaves the object behind, ends there as
+a failure (:mod:`ecnn.sim.outcome`).
 A physics blow-up, the object leaving the workspace, or the hand not reaching its lift height
 (timeout) gives ``INVALID``, never success. The tip is kept :data:`MIN_TIP_HEIGHT` above the
 table: the controller stops there instead of driving the fingers into it.
@@ -29,7 +33,15 @@ import pybullet as p
 from ecnn.camera import GripperPose
 from ecnn.fileio import write_bytes
 from ecnn.sim.objects import data_path
-from ecnn.sim.outcome import Outcome, TrialResult
+from ecnn.sim.outcome import (
+    CLEARANCE,
+    DROP_HEIGHT,
+    Outcome,
+    TrialResult,
+    clearance,
+    left_behind,
+    pinched,
+)
 from ecnn.sim.scene import TIME_STEP
 
 TIP_OFFSET = 0.0584 + 0.0538
@@ -40,6 +52,8 @@ PARK = (0.0, 0.0, 0.9)
 """Where the hand waits while the camera renders: behind the overhead camera."""
 WORKSPACE = 0.35
 """Half size (m) of the square around the origin an object must stay in."""
+CHECK_EVERY = 8
+"""Steps between checks of the object and of a phase's end."""
 
 _LINK = """  <link name="{name}">
     <inertial><mass value="{mass}"/>
@@ -158,14 +172,16 @@ class FloatingHand:
             for j in range(p.getNumJoints(self.body, physicsClientId=client))
         }
         self.axes = [names[f"{a}_joint"] for a in ("x", "y", "z", "yaw")]
-        self.fingers = [names["left_finger_joint"], names["right_finger_joint"]]
+        self.fingers = (names["left_finger_joint"], names["right_finger_joint"])
         self.park()
 
-    def _set(self, values: list[float], half_opening: float) -> None:
-        for j, q in zip(
-            [*self.axes, *self.fingers], [*values, half_opening, half_opening], strict=True
+    def _set(self, values: list[float], half_opening: float, sinking: float = 0.0) -> None:
+        """Set the joints (the hand at rest, or moving down at ``sinking`` m/s)."""
+        speeds = [0.0, 0.0, -sinking, 0.0, 0.0, 0.0]
+        for j, q, v in zip(
+            [*self.axes, *self.fingers], [*values, half_opening, half_opening], speeds, strict=True
         ):
-            p.resetJointState(self.body, j, q, 0.0, physicsClientId=self.client)
+            p.resetJointState(self.body, j, q, v, physicsClientId=self.client)
 
     def _drive(
         self, values: list[float], speed: float, half_opening: float, finger_speed: float
@@ -208,7 +224,7 @@ class FloatingHand:
         c = self.client
         for k in range(1, steps + 1):
             p.stepSimulation(physicsClientId=c)
-            if k < 16 or (k % 8 and k != steps):
+            if k < 16 or (k % CHECK_EVERY and k != steps):
                 continue
             pos, _ = p.getBasePositionAndOrientation(obj, physicsClientId=c)
             vel, _ = p.getBaseVelocity(obj, physicsClientId=c)
@@ -220,8 +236,29 @@ class FloatingHand:
                 return k, ""
         return steps, ""
 
-    def _touches(self, obj: int, link: int) -> bool:
-        return bool(p.getContactPoints(self.body, obj, link, -1, physicsClientId=self.client))
+    def _dropped(self, obj: int) -> Callable[[], bool]:
+        """A test that the lifting hand has let go of the object (it cannot succeed any more)."""
+        start = self.tip_height()
+        return lambda: (
+            self.tip_height() > start + DROP_HEIGHT and left_behind(self.client, self.body, obj)
+        )
+
+    def _free_descent(self, values: list[float], half_opening: float, most: int) -> int:
+        """Steps of the descent from ``values`` (at most ``most``, a multiple of CHECK_EVERY
+        kept) in which the hand touches nothing, so that they need no simulation.
+
+        Conservative advancement: the hand, ``d`` from every other body, cannot touch anything
+        while it descends (d - :data:`CLEARANCE`) at ``descend_speed`` x TIME_STEP a step.
+        """
+        per_step = self.settings.descend_speed * TIME_STEP
+        n = 0
+        while True:
+            self._set([*values[:2], values[2] - n * per_step, values[3]], half_opening)
+            advance = math.floor((clearance(self.client, self.body) - CLEARANCE) / per_step)
+            if advance < 1 or n + advance > most:
+                break
+            n += advance
+        return n // CHECK_EVERY * CHECK_EVERY
 
     def execute(self, pose: GripperPose, object_body: int) -> TrialResult:
         """Run one top-down grasp trial on ``object_body``; the hand is parked afterwards."""
@@ -232,7 +269,11 @@ class FloatingHand:
         start = max(z + s.approach_m, top + 0.02)
         half = float(np.clip(pose.opening / 2 + s.open_margin_m, 0.005, MAX_HALF_OPENING))
         z0 = p.getBasePositionAndOrientation(object_body, physicsClientId=c)[0][2]
-        self._set([x, y, start, pose.yaw], half)
+        rate = 1.0 / TIME_STEP
+        descend = int((start - z) / s.descend_speed * rate) + 30
+        skipped = self._free_descent([x, y, start, pose.yaw], half, descend - 30 - 16)
+        moving = s.descend_speed if skipped else 0.0  # as if it had descended there
+        self._set([x, y, start - skipped * s.descend_speed * TIME_STEP, pose.yaw], half, moving)
         steps = 0
 
         def phase(
@@ -251,22 +292,30 @@ class FloatingHand:
             states = p.getJointStates(self.body, self.fingers, physicsClientId=c)
             return all(abs(v) < 0.002 for _, v, _, _ in states)
 
-        rate = 1.0 / TIME_STEP
-        descend = int((start - z) / s.descend_speed * rate) + 30
         lift_to = z + s.lift_m
         lift = int(s.lift_m / s.lift_speed * rate) + 30
-        problem = (
-            phase(z, s.descend_speed, half, descend, reached(z))
-            or phase(z, s.descend_speed, 0.0, s.close_steps, closed)
-            or phase(lift_to, s.lift_speed, 0.0, lift, reached(lift_to))
+        problem = phase(z, s.descend_speed, half, descend - skipped, reached(z)) or phase(
+            z, s.descend_speed, 0.0, s.close_steps, closed
         )
-        if not problem and abs(self.tip_height() - lift_to) > 0.02:
-            problem = "timeout: the hand did not reach its lift height"
-        problem = problem or phase(lift_to, s.lift_speed, 0.0, s.hold_steps, None)
+        decided = ""
+        if not problem and not pinched(c, self.body, self.fingers, object_body):
+            decided = "the fingers closed without pinching it"
+        elif not problem:
+            dropped = self._dropped(object_body)
+            up = reached(lift_to)
+            problem = phase(lift_to, s.lift_speed, 0.0, lift, lambda: up() or dropped())
+            if not problem and dropped():
+                decided = "the object was left behind"
+            elif not problem and abs(self.tip_height() - lift_to) > 0.02:
+                problem = "timeout: the hand did not reach its lift height"
+            if not problem and not decided:
+                problem = phase(lift_to, s.lift_speed, 0.0, s.hold_steps, None)
         rise = p.getBasePositionAndOrientation(object_body, physicsClientId=c)[0][2] - z0
-        if problem:
+        if decided:
+            result = TrialResult(Outcome.FAILURE, rise, steps, f"not lifted ({decided})")
+        elif problem:
             result = TrialResult(Outcome.INVALID, rise, steps, problem)
-        elif rise > s.success_lift_m and all(self._touches(object_body, f) for f in self.fingers):
+        elif rise > s.success_lift_m and pinched(c, self.body, self.fingers, object_body):
             result = TrialResult(Outcome.SUCCESS, rise, steps, "lifted")
         else:
             result = TrialResult(Outcome.FAILURE, rise, steps, "not lifted")

@@ -26,7 +26,6 @@ from pathlib import Path
 
 import numpy as np
 import pybullet as p
-from scipy.spatial.transform import Rotation
 
 from ecnn.fileio import write_bytes
 from ecnn.sim.hand import TIP_OFFSET
@@ -56,6 +55,11 @@ def top_down_rotation(closing_yaw: float) -> np.ndarray:
     return np.stack([np.cross(y, z), y, z], axis=1)
 
 
+def top_down_quaternion(closing_yaw: float) -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w) of :func:`top_down_rotation`."""
+    return p.getQuaternionFromEuler([math.pi, 0.0, closing_yaw + math.pi / 2])
+
+
 def tip_frame(client: int, body: int) -> tuple[np.ndarray, np.ndarray]:
     """World position and rotation (3x3) of the tip frame, from the hand's link state."""
     state = p.getLinkState(body, HAND_LINK, computeForwardKinematics=True, physicsClientId=client)
@@ -72,12 +76,12 @@ def pose_error(
     about its z axis counts as the same pose.
     """
     mm = float(np.linalg.norm(np.asarray(position) - np.asarray(target)) * 1e3)
-    flip = np.diag([-1.0, -1.0, 1.0])
-    deg = min(
-        math.degrees(Rotation.from_matrix(target_rotation @ f @ rotation.T).magnitude())
-        for f in (np.eye(3), flip)
-    )
-    return mm, deg
+    # trace(T R^T) and trace(T F R^T), F the half turn about z: cos of the angle is (trace-1)/2
+    m = np.asarray(target_rotation) * np.asarray(rotation)
+    straight = m.sum()
+    flipped = straight - 2.0 * (m[:, 0].sum() + m[:, 1].sum())
+    cos = (max(straight, flipped) - 1.0) / 2.0
+    return mm, math.degrees(math.acos(min(1.0, max(-1.0, cos))))
 
 
 class PandaKinematics:
@@ -127,7 +131,7 @@ class PandaKinematics:
         """
         target = np.asarray(position, dtype=np.float64)
         rot = top_down_rotation(yaw)
-        quat = Rotation.from_matrix(rot).as_quat()
+        quat = top_down_quaternion(yaw)
         q = self.seed(target, yaw) if start is None else np.asarray(start, dtype=np.float64)
         for _ in range(self.max_rounds):
             self.forward(q)
@@ -135,7 +139,7 @@ class PandaKinematics:
                 self.body,
                 HAND_LINK,
                 (target - TIP_OFFSET * rot[:, 2]).tolist(),
-                quat.tolist(),
+                quat,
                 jointDamping=[0.01] * 9,
                 maxNumIterations=100,
                 residualThreshold=1e-6,

@@ -1,11 +1,29 @@
-"""The result of executing one grasp in simulation (floating hand or Panda arm)."""
+"""The result of executing one grasp in simulation (floating hand or Panda arm), and the tests
+both robots use to skip simulation whose outcome is already known.
+
+- *Free descent*: a robot whose links are ``d`` from every other body cannot touch anything
+  before it has moved ``d - CLEARANCE`` (:func:`clearance`), so that stretch of an approach in
+  free space is set directly instead of simulated (conservative advancement).
+- *Decided failure*: fingers that have closed without pinching the object (:func:`pinched`),
+  or a lift that has risen ``DROP_HEIGHT`` with no contact left between robot and object, cannot
+  succeed any more: the trial ends there as a failure.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
 
+import pybullet as p
+
 from ecnn.data.sample import FAILURE, INVALID, SUCCESS
+
+CLEARANCE = 0.002
+LOOKAHEAD = 0.05
+"""Approaches are simulated from where the robot comes within CLEARANCE (m) of another body
+(distances are queried up to LOOKAHEAD)."""
+DROP_HEIGHT = 0.01
+"""A lift that has risen this far (m) with no contact left between robot and object has failed."""
 
 
 class Outcome(IntEnum):
@@ -24,3 +42,32 @@ class TrialResult:
     lift_m: float = 0.0
     steps: int = 0
     reason: str = ""
+
+
+def clearance(client: int, body: int, static_links: tuple[int, ...] = ()) -> float:
+    """Distance (m, at most LOOKAHEAD) from the links of ``body`` not in ``static_links`` to
+    every other body in ``client``."""
+    ids = (
+        p.getBodyUniqueId(i, physicsClientId=client)
+        for i in range(p.getNumBodies(physicsClientId=client))
+    )
+    return min(
+        (
+            pt[8]
+            for other in ids
+            if other != body
+            for pt in p.getClosestPoints(body, other, LOOKAHEAD, physicsClientId=client)
+            if pt[3] not in static_links
+        ),
+        default=LOOKAHEAD,
+    )
+
+
+def pinched(client: int, body: int, fingers: tuple[int, ...], obj: int) -> bool:
+    """Whether ``obj`` touches every finger link of ``body``."""
+    return all(p.getContactPoints(body, obj, f, -1, physicsClientId=client) for f in fingers)
+
+
+def left_behind(client: int, body: int, obj: int) -> bool:
+    """Whether ``obj`` no longer touches ``body`` at all."""
+    return not p.getContactPoints(body, obj, physicsClientId=client)

@@ -1,0 +1,40 @@
+"""Tests that end trials early: clearance to other bodies, pinching, letting go."""
+
+from __future__ import annotations
+
+import pybullet as p
+import pytest
+
+from ecnn.sim.outcome import LOOKAHEAD, clearance, left_behind, pinched
+
+
+@pytest.fixture
+def world():
+    """A plane and two 2 cm boxes: ``a`` 3 cm above the plane, ``b`` 1 cm beside ``a``."""
+    c = p.connect(p.DIRECT)
+    plane = p.createMultiBody(
+        0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=c), physicsClientId=c
+    )
+    box = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.01] * 3, physicsClientId=c)
+    a = p.createMultiBody(1, box, basePosition=[0, 0, 0.04], physicsClientId=c)
+    b = p.createMultiBody(1, box, basePosition=[0.03, 0, 0.04], physicsClientId=c)
+    yield c, plane, a, b
+    p.disconnect(c)
+
+
+def test_clearance_is_the_distance_to_the_nearest_other_body(world) -> None:
+    c, _, a, b = world
+    assert clearance(c, a) == pytest.approx(0.01, abs=1e-4)  # b, 1 cm beside it
+    assert clearance(c, a, static_links=(-1,)) == LOOKAHEAD  # its only link left out
+    p.resetBasePositionAndOrientation(b, [0.5, 0, 0.04], [0, 0, 0, 1], physicsClientId=c)
+    assert clearance(c, a) == pytest.approx(0.03, abs=1e-4)  # the plane, 3 cm below
+    p.resetBasePositionAndOrientation(a, [0, 0, 0.5], [0, 0, 0, 1], physicsClientId=c)
+    assert clearance(c, a) == LOOKAHEAD  # nothing within the look-ahead
+
+
+def test_contact_tests_follow_the_contact_points(world) -> None:
+    c, plane, a, b = world
+    p.resetBasePositionAndOrientation(a, [0, 0, 0.01], [0, 0, 0, 1], physicsClientId=c)
+    p.performCollisionDetection(physicsClientId=c)
+    assert not left_behind(c, a, plane) and left_behind(c, a, b)
+    assert pinched(c, a, (-1,), plane) and not pinched(c, a, (-1,), b)
