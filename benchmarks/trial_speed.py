@@ -29,6 +29,7 @@ import numpy as np
 from ecnn.data.sample import SUCCESS
 from ecnn.data.store import SceneStore
 from ecnn.errors import ConfigError
+from ecnn.sim.objects import parse_objects
 from ecnn.sim.outcome import Outcome
 from ecnn.sim.sampler import ANTIPODAL, RANDOM
 
@@ -115,14 +116,19 @@ def _spread(values: list[float]) -> dict[str, float]:
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """The benchmark document."""
-    other = Path(args.src).resolve()
-    if not (other / "ecnn" / "__init__.py").is_file():
-        raise ConfigError(f"--src {args.src}: no ecnn package there")
+    other, this = Path(args.src).resolve(), Path(args.this_src).resolve()
+    for flag, folder in (("--src", other), ("--this-src", this)):
+        if not (folder / "ecnn" / "__init__.py").is_file():
+            raise ConfigError(f"{flag} {folder}: no ecnn package there")
+    if any(spec.is_holdout for spec in parse_objects(args.objects)):
+        raise ConfigError(
+            f"--objects {args.objects!r}: random_urdfs 900-999 are a reserved hold-out"
+        )
     runs: dict[str, list[dict[str, Any]]] = {"new": [], "old": []}
     loads = [os.getloadavg()[0]]
     with tempfile.TemporaryDirectory() as tmp:
         for turn in range(args.turns):
-            order = (("new", HERE), ("old", other))
+            order = (("new", this), ("old", other))
             for name, src in order if turn % 2 == 0 else order[::-1]:
                 out = Path(tmp) / f"{name}-{turn}"
                 runs[name].append(generate_with(src, out, args))
@@ -147,6 +153,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "workers": args.workers,
         "turns": args.turns,
         "old_src": str(other),
+        "new_src": str(this),
         **labels,
         "speed": speed,
         "cpu_speedup": _spread([1 / r for r in ratio]),
@@ -157,6 +164,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--src", required=True, help="the other checkout's src folder")
+    parser.add_argument(
+        "--this-src", default=str(HERE), help="this side's src (default: this checkout's)"
+    )
     parser.add_argument("--objects", default="expert-train")
     parser.add_argument("--robot", choices=("arm", "hand"), default="arm")
     parser.add_argument("--scenes", type=int, default=20)

@@ -70,6 +70,7 @@ from ecnn.sim.outcome import (
     Outcome,
     TrialResult,
     clearance,
+    closing_misses,
     left_behind,
     pinched,
 )
@@ -237,7 +238,10 @@ class PandaArm:
         return result
 
     def _close(self, object_body: int) -> None:
-        """Close the fingers until they and the object have stopped (at most ``close_steps``)."""
+        """Close the fingers until they and the object have stopped (at most ``close_steps``);
+        not at all where closing cannot touch the object."""
+        if closing_misses(self.client, self.body, FINGER_JOINTS, object_body):
+            return
         self._fingers(0.0)
         for k in range(1, self.settings.close_steps + 1):
             self._step(object_body)

@@ -39,6 +39,7 @@ from ecnn.sim.outcome import (
     Outcome,
     TrialResult,
     clearance,
+    closing_misses,
     left_behind,
     pinched,
 )
@@ -294,9 +295,9 @@ class FloatingHand:
 
         lift_to = z + s.lift_m
         lift = int(s.lift_m / s.lift_speed * rate) + 30
-        problem = phase(z, s.descend_speed, half, descend - skipped, reached(z)) or phase(
-            z, s.descend_speed, 0.0, s.close_steps, closed
-        )
+        problem = phase(z, s.descend_speed, half, descend - skipped, reached(z))
+        if not problem and not closing_misses(c, self.body, self.fingers, object_body):
+            problem = phase(z, s.descend_speed, 0.0, s.close_steps, closed)
         decided = ""
         if not problem and not pinched(c, self.body, self.fingers, object_body):
             decided = "the fingers closed without pinching it"

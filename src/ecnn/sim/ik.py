@@ -50,9 +50,8 @@ ANGLE_TOLERANCE = math.radians(0.1)
 
 def top_down_rotation(closing_yaw: float) -> np.ndarray:
     """Rotation (3x3, columns = hand axes) of a hand pointing down with closing axis at ``yaw``."""
-    y = np.array([math.cos(closing_yaw), math.sin(closing_yaw), 0.0])
-    z = np.array([0.0, 0.0, -1.0])
-    return np.stack([np.cross(y, z), y, z], axis=1)
+    c, s = math.cos(closing_yaw), math.sin(closing_yaw)
+    return np.array([[-s, c, 0.0], [c, s, 0.0], [0.0, 0.0, -1.0]])  # x = y cross z
 
 
 def top_down_quaternion(closing_yaw: float) -> tuple[float, float, float, float]:
@@ -117,8 +116,8 @@ class PandaKinematics:
 
     def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tip frame (position, rotation) of arm configuration ``q`` (7 joints)."""
-        for j, angle in zip(ARM_JOINTS, q, strict=True):
-            p.resetJointState(self.body, j, float(angle), physicsClientId=self.client)
+        angles = [[float(a)] for a in q]
+        p.resetJointStatesMultiDof(self.body, ARM_JOINTS, angles, physicsClientId=self.client)
         return tip_frame(self.client, self.body)
 
     def solve(

@@ -4,9 +4,10 @@ both robots use to skip simulation whose outcome is already known.
 - *Free descent*: a robot whose links are ``d`` from every other body cannot touch anything
   before it has moved ``d - CLEARANCE`` (:func:`clearance`), so that stretch of an approach in
   free space is set directly instead of simulated (conservative advancement).
-- *Decided failure*: fingers that have closed without pinching the object (:func:`pinched`),
-  or a lift that has risen ``DROP_HEIGHT`` with no contact left between robot and object, cannot
-  succeed any more: the trial ends there as a failure.
+- *Decided failure*: fingers whose closing cannot touch the object (:func:`closing_misses`) or
+  that have closed without pinching it (:func:`pinched`), or a lift that has risen
+  ``DROP_HEIGHT`` with no contact left between robot and object, cannot succeed any more: the
+  trial ends there as a failure.
 """
 
 from __future__ import annotations
@@ -71,3 +72,35 @@ def pinched(client: int, body: int, fingers: tuple[int, ...], obj: int) -> bool:
 def left_behind(client: int, body: int, obj: int) -> bool:
     """Whether ``obj`` no longer touches ``body`` at all."""
     return not p.getContactPoints(body, obj, physicsClientId=client)
+
+
+def closing_misses(client: int, body: int, fingers: tuple[int, ...], obj: int) -> bool:
+    """Whether closing the prismatic ``fingers`` of ``body`` to 0 cannot touch ``obj``.
+
+    True when the robot does not touch ``obj`` now and the fingers' sweep from where they are to
+    closed keeps CLEARANCE from it (conservative advancement: a finger ``d`` from the object
+    can close by ``d - CLEARANCE``). The fingers are put back as they were.
+    """
+    if p.getContactPoints(body, obj, physicsClientId=client):
+        return False
+    states = p.getJointStates(body, fingers, physicsClientId=client)
+    travel, misses = 0.0, True
+    while misses:
+        here = [max(0.0, st[0] - travel) for st in states]
+        for joint, q in zip(fingers, here, strict=True):
+            p.resetJointState(body, joint, q, 0.0, physicsClientId=client)
+        d = min(
+            (
+                pt[8]
+                for f in fingers
+                for pt in p.getClosestPoints(body, obj, LOOKAHEAD, f, physicsClientId=client)
+            ),
+            default=LOOKAHEAD,
+        )
+        misses = d >= 2 * CLEARANCE
+        if not any(here):
+            break
+        travel += d - CLEARANCE
+    for joint, st in zip(fingers, states, strict=True):
+        p.resetJointState(body, joint, st[0], st[1], physicsClientId=client)
+    return misses
