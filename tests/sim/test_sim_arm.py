@@ -163,12 +163,14 @@ def test_parked_arm_is_not_in_the_rendered_image() -> None:
     np.testing.assert_array_equal(rgb, rgb0)
 
 
-def test_a_miss_is_decided_when_the_fingers_close_empty(world, cube) -> None:
+def test_misses_are_decided_without_lifting(world, cube) -> None:
     _, arm = world
-    pose = GripperPose(np.array([CUBE_AT[0] + 0.09, CUBE_AT[1], 0.015]), CUBE_YAW, 0.06)
-    result = arm.execute(pose, cube)
-    assert result.outcome is Outcome.FAILURE and "without pinching" in result.reason
-    assert result.steps < SETTINGS.hold_steps + 120  # no lift (120 steps) and no hold
+    far = GripperPose(np.array([CUBE_AT[0] + 0.14, CUBE_AT[1], 0.015]), CUBE_YAW, 0.06)
+    near = GripperPose(np.array([CUBE_AT[0] + 0.09, CUBE_AT[1], 0.015]), CUBE_YAW, 0.06)
+    for pose, why in ((far, "closing the fingers cannot touch it"), (near, "shut on nothing")):
+        result = arm.execute(pose, cube)
+        assert result.outcome is Outcome.FAILURE and why in result.reason
+        assert result.steps < SETTINGS.hold_steps + 120  # no lift (120 steps) and no hold
 
 
 def test_the_descent_is_simulated_from_where_the_hand_nears_the_cube(world, cube) -> None:

@@ -61,7 +61,7 @@ def test_grasp_beside_or_too_narrow_fails(cube_scene):
     scene.restore(state)
     miss = hand.execute(GripperPose(np.array([0.12, 0.0, 0.02]), 0.0, 0.05), body)
     assert miss.outcome == Outcome.FAILURE and abs(miss.lift_m) < 0.01
-    assert "without pinching" in miss.reason and miss.steps < 150  # decided: no lift, no hold
+    assert "cannot touch" in miss.reason and miss.steps < 150  # decided: no lift, no hold
     scene.restore(state)
     narrow = hand.execute(GripperPose(np.array([0.0, 0.0, 0.035]), 0.0, 0.03), body)
     assert narrow.outcome == Outcome.FAILURE and narrow.lift_m < 0.1

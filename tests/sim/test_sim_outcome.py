@@ -1,4 +1,4 @@
-"""Tests that end trials early: clearance to other bodies, pinching, letting go."""
+"""Tests that end trials early: clearance to other bodies, pinching, leaving behind."""
 
 from __future__ import annotations
 
@@ -36,5 +36,7 @@ def test_contact_tests_follow_the_contact_points(world) -> None:
     c, plane, a, b = world
     p.resetBasePositionAndOrientation(a, [0, 0, 0.01], [0, 0, 0, 1], physicsClientId=c)
     p.performCollisionDetection(physicsClientId=c)
-    assert not left_behind(c, a, plane) and left_behind(c, a, b)
+    assert not left_behind(c, a, plane, tip_height=1.0)  # touching
+    assert left_behind(c, a, b, tip_height=0.1)  # b's top (5 cm) is well below 10 cm
+    assert not left_behind(c, a, b, tip_height=0.052)  # not below the tips by BELOW_TIPS
     assert pinched(c, a, (-1,), plane) and not pinched(c, a, (-1,), b)

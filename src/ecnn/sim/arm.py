@@ -66,13 +66,13 @@ from ecnn.sim.ik import (
 )
 from ecnn.sim.outcome import (
     CLEARANCE,
-    DROP_HEIGHT,
     Outcome,
     TrialResult,
     clearance,
     closing_misses,
     left_behind,
     pinched,
+    shut_empty,
 )
 from ecnn.sim.scene import TIME_STEP
 
@@ -212,11 +212,14 @@ class PandaArm:
         decided = ""
         try:
             self.last_errors = self.approach(pose, object_body)
-            self._close(object_body)
-            if not pinched(self.client, self.body, FINGER_JOINTS, object_body):
-                decided = "the fingers closed without pinching it"
+            if closing_misses(self.client, self.body, FINGER_JOINTS, object_body):
+                decided = "closing the fingers cannot touch it"
             else:
-                decided = self._lift(pose, object_body)
+                self._close(object_body)
+                if shut_empty(self.client, self.body, FINGER_JOINTS, object_body):
+                    decided = "the fingers shut on nothing"
+                else:
+                    decided = self._lift(pose, object_body)
             problem = ""
         except TrialAbort as e:
             problem = str(e)
@@ -238,10 +241,7 @@ class PandaArm:
         return result
 
     def _close(self, object_body: int) -> None:
-        """Close the fingers until they and the object have stopped (at most ``close_steps``);
-        not at all where closing cannot touch the object."""
-        if closing_misses(self.client, self.body, FINGER_JOINTS, object_body):
-            return
+        """Close the fingers until they and the object have stopped (at most ``close_steps``)."""
         self._fingers(0.0)
         for k in range(1, self.settings.close_steps + 1):
             self._step(object_body)
@@ -278,12 +278,9 @@ class PandaArm:
         return all(abs(st[1]) < FINGER_REST for st in fingers) and speed < OBJECT_REST
 
     def _dropped(self, object_body: int) -> Callable[[], bool]:
-        """A test that the lifted hand has let go of the object: it cannot succeed any more."""
-        start = tip_frame(self.client, self.body)[0][2]
-
-        return lambda: (
-            tip_frame(self.client, self.body)[0][2] > start + DROP_HEIGHT
-            and left_behind(self.client, self.body, object_body)
+        """A test that the lifting hand has left the object behind (it cannot succeed any more)."""
+        return lambda: left_behind(
+            self.client, self.body, object_body, tip_frame(self.client, self.body)[0][2]
         )
 
     # --- motion --------------------------------------------------------------------------

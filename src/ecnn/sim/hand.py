@@ -35,13 +35,13 @@ from ecnn.fileio import write_bytes
 from ecnn.sim.objects import data_path
 from ecnn.sim.outcome import (
     CLEARANCE,
-    DROP_HEIGHT,
     Outcome,
     TrialResult,
     clearance,
     closing_misses,
     left_behind,
     pinched,
+    shut_empty,
 )
 from ecnn.sim.scene import TIME_STEP
 
@@ -238,11 +238,8 @@ class FloatingHand:
         return steps, ""
 
     def _dropped(self, obj: int) -> Callable[[], bool]:
-        """A test that the lifting hand has let go of the object (it cannot succeed any more)."""
-        start = self.tip_height()
-        return lambda: (
-            self.tip_height() > start + DROP_HEIGHT and left_behind(self.client, self.body, obj)
-        )
+        """A test that the lifting hand has left the object behind (it cannot succeed any more)."""
+        return lambda: left_behind(self.client, self.body, obj, self.tip_height())
 
     def _free_descent(self, values: list[float], half_opening: float, most: int) -> int:
         """Steps of the descent from ``values`` (at most ``most``, a multiple of CHECK_EVERY
@@ -295,13 +292,14 @@ class FloatingHand:
 
         lift_to = z + s.lift_m
         lift = int(s.lift_m / s.lift_speed * rate) + 30
-        problem = phase(z, s.descend_speed, half, descend - skipped, reached(z))
-        if not problem and not closing_misses(c, self.body, self.fingers, object_body):
-            problem = phase(z, s.descend_speed, 0.0, s.close_steps, closed)
-        decided = ""
-        if not problem and not pinched(c, self.body, self.fingers, object_body):
-            decided = "the fingers closed without pinching it"
+        problem, decided = phase(z, s.descend_speed, half, descend - skipped, reached(z)), ""
+        if not problem and closing_misses(c, self.body, self.fingers, object_body):
+            decided = "closing the fingers cannot touch it"
         elif not problem:
+            problem = phase(z, s.descend_speed, 0.0, s.close_steps, closed)
+        if not (problem or decided) and shut_empty(c, self.body, self.fingers, object_body):
+            decided = "the fingers shut on nothing"
+        if not (problem or decided):
             dropped = self._dropped(object_body)
             up = reached(lift_to)
             problem = phase(lift_to, s.lift_speed, 0.0, lift, lambda: up() or dropped())

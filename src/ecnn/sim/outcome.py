@@ -4,10 +4,10 @@ both robots use to skip simulation whose outcome is already known.
 - *Free descent*: a robot whose links are ``d`` from every other body cannot touch anything
   before it has moved ``d - CLEARANCE`` (:func:`clearance`), so that stretch of an approach in
   free space is set directly instead of simulated (conservative advancement).
-- *Decided failure*: fingers whose closing cannot touch the object (:func:`closing_misses`) or
-  that have closed without pinching it (:func:`pinched`), or a lift that has risen
-  ``DROP_HEIGHT`` with no contact left between robot and object, cannot succeed any more: the
-  trial ends there as a failure.
+- *Decided failure*: fingers whose closing cannot touch the object (:func:`closing_misses`),
+  fingers shut on nothing (:func:`shut_empty`), or a lift that has left the object behind, wholly
+  below the fingertips and touching nothing of the robot (:func:`left_behind`), cannot succeed
+  any more: the trial ends there as a failure.
 """
 
 from __future__ import annotations
@@ -23,8 +23,11 @@ CLEARANCE = 0.002
 LOOKAHEAD = 0.05
 """Approaches are simulated from where the robot comes within CLEARANCE (m) of another body
 (distances are queried up to LOOKAHEAD)."""
-DROP_HEIGHT = 0.01
-"""A lift that has risen this far (m) with no contact left between robot and object has failed."""
+BELOW_TIPS = 0.005
+"""An object whose top is this far (m) below the lifting fingertips, touching nothing of the robot,
+is left behind."""
+SHUT = 0.001
+"""Finger joints (m) below this have shut: nothing thicker than twice that lies between them."""
 
 
 class Outcome(IntEnum):
@@ -69,9 +72,19 @@ def pinched(client: int, body: int, fingers: tuple[int, ...], obj: int) -> bool:
     return all(p.getContactPoints(body, obj, f, -1, physicsClientId=client) for f in fingers)
 
 
-def left_behind(client: int, body: int, obj: int) -> bool:
-    """Whether ``obj`` no longer touches ``body`` at all."""
-    return not p.getContactPoints(body, obj, physicsClientId=client)
+def shut_empty(client: int, body: int, fingers: tuple[int, ...], obj: int) -> bool:
+    """Whether the ``fingers`` of ``body`` have shut (each below SHUT) without pinching ``obj``."""
+    states = p.getJointStates(body, fingers, physicsClientId=client)
+    return all(st[0] < SHUT for st in states) and not pinched(client, body, fingers, obj)
+
+
+def left_behind(client: int, body: int, obj: int, tip_height: float) -> bool:
+    """Whether ``obj`` touches ``body`` nowhere and lies wholly BELOW_TIPS below ``tip_height``
+    (the lifting fingertips' height): nothing of the robot can reach it any more."""
+    top = p.getAABB(obj, physicsClientId=client)[1][2]
+    return top < tip_height - BELOW_TIPS and not p.getContactPoints(
+        body, obj, physicsClientId=client
+    )
 
 
 def closing_misses(client: int, body: int, fingers: tuple[int, ...], obj: int) -> bool:
