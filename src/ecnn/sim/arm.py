@@ -25,8 +25,8 @@ A trial (:meth:`PandaArm.execute`) follows the floating hand's protocol and sett
    lands on something (a contact pushing up), the arm stops there instead of shoving, as a real
    arm's guarded move does.
 3. *Close* (simulated): both fingers position-controlled to 0 at the finger force and speed,
-   until fingers and object are at rest (at most ``close_steps``). Fingers that closed without
-   pinching the object decide the trial: a failure, no lift.
+   until fingers and object are at rest (at most ``close_steps``). Fingers whose closing cannot
+   touch the object (not simulated) or that shut on nothing decide the trial: a failure.
 4. *Lift* straight up to ``lift_m`` above the grasp height the same way (simulated; a lift that
    leaves the object behind ends as a failure), then *hold* ``hold_steps`` steps.
 

@@ -10,8 +10,8 @@ A trial: place the open hand above the grasp, descend to the grasp depth, close 
 control, lift 15 cm, hold. Success = the object rose more than 10 cm and touches both fingers.
 The part of the descent in free space is not simulated: the hand is set (moving) where it comes
 within :data:`~ecnn.sim.outcome.CLEARANCE` of another body, on the same step grid. A trial whose
-fingers close without pinching the object, or whose lift leaves the object behind, ends there as
-a failure (:mod:`ecnn.sim.outcome`).
+fingers cannot touch the object when closing or shut on nothing, or whose lift leaves the object
+behind, ends there as a failure (:mod:`ecnn.sim.outcome`).
 A physics blow-up, the object leaving the workspace, or the hand not reaching its lift height
 (timeout) gives ``INVALID``, never success. The tip is kept :data:`MIN_TIP_HEIGHT` above the
 table: the controller stops there instead of driving the fingers into it.
