@@ -22,13 +22,19 @@ class ServiceError(EcnnError):
 
 
 class GraspClient:
-    """Talks to an ``ecnn serve`` at ``url`` (default ``http://127.0.0.1:8000``)."""
+    """Talks to an ``ecnn serve`` at ``url`` (default ``http://127.0.0.1:8000``), with the
+    service's API ``token`` where it has one."""
 
-    def __init__(self, url: str = "http://127.0.0.1:8000", timeout_s: float = 60.0):
-        self.url, self.timeout_s = url.rstrip("/"), timeout_s
+    def __init__(
+        self, url: str = "http://127.0.0.1:8000", timeout_s: float = 60.0, token: str | None = None
+    ):
+        self.url, self.timeout_s, self.token = url.rstrip("/"), timeout_s, token
 
     def _call(self, path: str, body: bytes | None = None, headers: dict | None = None) -> Any:
-        request = urllib.request.Request(self.url + path, data=body, headers=headers or {})
+        headers = dict(headers or {})
+        if self.token is not None:
+            headers["Authorization"] = f"Bearer {self.token}"
+        request = urllib.request.Request(self.url + path, data=body, headers=headers)
         try:
             with urllib.request.urlopen(request, timeout=self.timeout_s) as response:
                 return json.loads(response.read())
@@ -58,14 +64,17 @@ class GraspClient:
         extrinsics: str | Path | None = None,
         depth_scale: float | None = None,
         top: int | None = None,
+        explain: bool = False,
     ) -> dict[str, Any]:
-        """``POST /grasps`` with these files: the ``predict --json`` document."""
+        """``POST /grasps`` with these files: the ``predict --json`` document (with ``explain``:
+        also each expert's quality, the gate's weights, maps, images and stage times)."""
         files = {"rgb": rgb, "depth": depth, "camera": camera, "extrinsics": extrinsics}
         fields = {"depth_scale": depth_scale, "top": top}
         parts = {k: (Path(v).name, Path(v).read_bytes()) for k, v in files.items() if v}
         parts |= {k: (None, str(v).encode()) for k, v in fields.items() if v is not None}
         body, content_type = multipart(parts)
-        return self._call("/grasps", body, {"Content-Type": content_type})
+        path = "/grasps?explain=true" if explain else "/grasps"
+        return self._call(path, body, {"Content-Type": content_type})
 
 
 def multipart(parts: dict[str, tuple[str | None, bytes]]) -> tuple[bytes, str]:

@@ -15,7 +15,7 @@ from ecnn.camera import Camera
 from ecnn.camera_files import CameraInfo
 from ecnn.data.images import Source, read_depth, read_rgb
 from ecnn.data.sample import Sample, check_images
-from ecnn.ensemble import Ensemble, bundled
+from ecnn.ensemble import Ensemble, EnsembleScore, bundled
 from ecnn.errors import ConfigError, ImageError
 from ecnn.experts import create
 from ecnn.experts.adapters import fill_invalid_depth
@@ -32,12 +32,15 @@ PRESET_BY_SIZE = {(300, 300): "sim", (480, 640): "realsense"}
 class Prediction:
     """Grasps best first (observation pixels); with a camera, their gripper poses in ``frame``:
     ``base`` (the ``--extrinsics`` frame), ``camera`` (its optical frame: a camera_info without
-    extrinsics) or ``world`` (a preset's or camera JSON's own extrinsics)."""
+    extrinsics) or ``world`` (a preset's or camera JSON's own extrinsics). ``scores``: an
+    ensemble's scores of the same grasps, in the same order (each expert's quality, the gate's
+    weights)."""
 
     grasps: GraspBatch
     camera: Camera | None
     candidates: int
     frame: str = "world"
+    scores: EnsembleScore | None = None
 
     def to_dict(self, top: int) -> dict[str, Any]:
         """The ``predict --json`` document of the ``top`` best grasps."""
@@ -77,7 +80,7 @@ def load_observation(
     undistorted when the camera has lens distortion; holes are inpainted.
 
     ``extrinsics`` (camera-to-base) replaces the camera's own; ``names`` are what to call byte
-    inputs in errors.
+    inputs in errors. ``meta["holes"]`` marks the pixels that had no depth reading.
     """
     rgb_name, depth_name = names or (None, None)
     image = read_rgb(rgb, rgb_name)
@@ -101,10 +104,11 @@ def load_observation(
         cam = info.camera
     elif extrinsics is not None:
         raise ConfigError("--extrinsics needs --camera (the intrinsics of the image)")
+    holes = ~(np.isfinite(d) & (d > 0))
     d = fill_invalid_depth(d, source=str(where or ""))
     check_images(image, d, source=where)
     stem = Path(rgb_name or (rgb if not isinstance(rgb, bytes) else "upload")).stem
-    return Sample(image, d, stem, camera=cam, meta={"frame": frame})
+    return Sample(image, d, stem, camera=cam, meta={"frame": frame, "holes": holes})
 
 
 def load_scorer(
@@ -145,8 +149,8 @@ def predict(
         return place_grasps(observation.depth, camera, g)
 
     if isinstance(scorer, Ensemble):
-        grasps, _ = scorer.propose(observation, cand, proposals, place)
-        return Prediction(grasps, observation.camera, len(grasps), frame)
+        grasps, scores = scorer.propose(observation, cand, proposals, place)
+        return Prediction(grasps, observation.camera, len(grasps), frame, scores)
     if isinstance(scorer, GenerativeExpert):
         maps = scorer.maps(observation)
         cand = GraspBatch.concat([cand, place(scorer.propose(observation, proposals, maps))])

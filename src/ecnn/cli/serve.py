@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import logging
+import os
 from typing import Any
 
 from ecnn.cli.common import add_command
@@ -25,16 +27,41 @@ def _serve(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         ) from e
     from ecnn.predict import load_scorer
 
-    if args.max_request_mb <= 0 or args.top < 1 or args.candidates < 1:
-        raise ConfigError("--max-request-mb, --top and --candidates must be positive")
+    if args.max_request_mb <= 0 or args.top < 1 or args.candidates < 1 or args.body_timeout <= 0:
+        raise ConfigError(
+            "--max-request-mb, --top, --candidates and --body-timeout must be positive"
+        )
+    token = args.token or os.environ.get("ECNN_TOKEN") or None
+    if token is None and not is_loopback(args.host):
+        log.warning(
+            "serving on %s without a token: anyone who can reach this address can use the API "
+            "(pass --token TOKEN or set ECNN_TOKEN)",
+            args.host,
+        )
     scorer = load_scorer(args.ensemble, args.expert, args.weights)
     settings = ServeSettings(
-        args.candidates, args.proposals, args.seed, args.top, int(args.max_request_mb * 2**20)
+        args.candidates,
+        args.proposals,
+        args.seed,
+        args.top,
+        int(args.max_request_mb * 2**20),
+        args.body_timeout,
+        token,
     )
     app = create_app(scorer, settings)
-    log.info("serving on http://%s:%d (OpenAPI page: /docs)", args.host, args.port)
+    log.info("serving on http://%s:%d/ (inspector page; OpenAPI page: /docs)", args.host, args.port)
     uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
     return {"host": args.host, "port": args.port, "stopped": True}, "stopped"
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` names only this machine (127.0.0.0/8, ::1, localhost)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -45,4 +72,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_scorer_arguments(p)
     p.add_argument(
         "--max-request-mb", type=float, default=32.0, help="largest request body, MiB (32)"
+    )
+    p.add_argument(
+        "--body-timeout",
+        type=float,
+        default=30.0,
+        help="seconds a request's body may take to arrive, else 408 (30)",
+    )
+    p.add_argument(
+        "--token",
+        help="API token: /grasps and /experts then need 'Authorization: Bearer TOKEN' "
+        "(default: $ECNN_TOKEN; none: open)",
     )

@@ -11,83 +11,69 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
-from collections.abc import AsyncIterator, Awaitable, Callable
-from dataclasses import dataclass
+from collections.abc import AsyncIterator
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import FastAPI, File, Form, Request, UploadFile
+from fastapi import FastAPI, File, Form, Query, Request, UploadFile
 from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException
 
 from ecnn.camera_files import read_camera, read_extrinsics
 from ecnn.ensemble import Ensemble
 from ecnn.errors import EcnnError
 from ecnn.experts.base import Expert
+from ecnn.explain import combiner_name, explain, quality_maps
 from ecnn.predict import load_observation, predict
-from ecnn.serve.schemas import Error, Experts, GraspsDocument, Health
+from ecnn.serve.guard import BearerToken, BodyDeadline, BodyLimit
+from ecnn.serve.schemas import Error, Examples, Experts, GraspsDocument, Health
 
 DEPTH_HELP = "depth: float32 metres (TIFF, .npy) or 16-bit units (PNG, TIFF, .npy), mm by default"
-DRAIN_FACTOR = 4
-"""An oversized body is read (and dropped) up to this many times the limit before the 413."""
+STATIC = Path(__file__).with_name("static")
+"""The inspector page (``/``) and its script and style (``/static/...``)."""
+EXAMPLE_FIELDS = {"rgb": "rgb", "depth": "depth", "camera_info": "camera", "handeye": "extrinsics"}
+"""An example folder's files by stem, and the form field each one fills."""
 Upload = tuple[str, bytes]
 """A form file: the name to report in errors and its bytes."""
 
 
+def bundled_examples() -> Path | None:
+    """The source tree's ``examples/`` folder (``examples/robot``), where there is one."""
+    folder = Path(__file__).resolve().parents[3] / "examples"
+    return folder if folder.is_dir() else None
+
+
 @dataclass(frozen=True)
 class ServeSettings:
-    """How ``/grasps`` samples and reports, and the largest request accepted."""
+    """How ``/grasps`` samples and reports, the largest request accepted, how long its body may
+    take to arrive, the API token (None: open) and the folder of example image sets."""
 
     candidates: int = 200
     proposals: int = 5
     seed: int = 0
     top: int = 5
     max_request_bytes: int = 32 * 2**20
+    body_timeout_s: float = 30.0
+    token: str | None = None
+    examples: Path | None = field(default_factory=bundled_examples)
 
 
-class BodyLimit:
-    """ASGI middleware: a request body over ``max_bytes`` is answered 413.
-
-    The rest of the body is read and dropped first (up to :data:`DRAIN_FACTOR` times the limit),
-    so that a client still sending gets the answer instead of a broken connection.
-    """
-
-    def __init__(self, app: Callable[..., Awaitable[None]], max_bytes: int):
-        self.app, self.max_bytes = app, max_bytes
-
-    async def __call__(self, scope: dict, receive: Callable, send: Callable) -> None:
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
-        declared = dict(scope["headers"]).get(b"content-length", b"0")
-        if declared.isdigit() and int(declared) > self.max_bytes:
-            await self._drain(receive, 0)
-            await JSONResponse({"error": self._message()}, 413)(scope, receive, send)
-            return
-        seen = 0
-
-        async def limited() -> dict:
-            nonlocal seen
-            message = await receive()
-            seen += len(message.get("body", b""))
-            if seen > self.max_bytes:
-                if message.get("more_body", False):
-                    await self._drain(receive, seen)
-                raise HTTPException(413, self._message())
-            return message
-
-        await self.app(scope, limited, send)
-
-    async def _drain(self, receive: Callable, seen: int) -> None:
-        while seen <= DRAIN_FACTOR * self.max_bytes:
-            message = await receive()
-            seen += len(message.get("body", b""))
-            if message["type"] != "http.request" or not message.get("more_body", False):
-                return
-
-    def _message(self) -> str:
-        return f"request larger than the limit of {self.max_bytes} bytes (--max-request-mb)"
+def example_sets(folder: Path | None) -> list[dict[str, Any]]:
+    """The example sets under ``folder``: each a name and the URL of each form field's file."""
+    sets = []
+    for d in sorted(p for p in (folder.iterdir() if folder else []) if p.is_dir()):
+        files = {
+            EXAMPLE_FIELDS[f.stem]: f"/examples/{d.name}/{f.name}"
+            for f in sorted(d.iterdir())
+            if f.stem in EXAMPLE_FIELDS
+        }
+        if {"rgb", "depth"} <= set(files):
+            sets.append({"name": d.name, "files": files})
+    return sets
 
 
 def _experts(scorer: Ensemble | Expert) -> list[Expert]:
@@ -97,7 +83,7 @@ def _experts(scorer: Ensemble | Expert) -> list[Expert]:
 def create_app(scorer: Ensemble | Expert, settings: ServeSettings | None = None) -> FastAPI:
     """The service around an already loaded ensemble or expert."""
     s = settings or ServeSettings()
-    combiner = scorer.kind if isinstance(scorer, Ensemble) else f"expert:{scorer.name}"
+    combiner = combiner_name(scorer)
     scoring = threading.Lock()
     counts = {"requests": 0, "errors": 0}
     started = time.monotonic()
@@ -113,7 +99,12 @@ def create_app(scorer: Ensemble | Expert, settings: ServeSettings | None = None)
         title="ecnn grasp service",
         description="Grasp poses for an RGB-D image, from an ensemble of grasp networks.",
     )
-    app.add_middleware(BodyLimit, max_bytes=s.max_request_bytes)
+    app.add_middleware(BodyLimit, max_bytes=s.max_request_bytes, timeout_s=s.body_timeout_s)
+    app.add_middleware(BodyDeadline, timeout_s=s.body_timeout_s)
+    if s.token:
+        app.add_middleware(
+            BearerToken, token=s.token, max_bytes=s.max_request_bytes, timeout_s=s.body_timeout_s
+        )
 
     def refuse(status: int, message: str) -> JSONResponse:
         counts["errors"] += 1
@@ -159,13 +150,26 @@ def create_app(scorer: Ensemble | Expert, settings: ServeSettings | None = None)
         extrinsics: Upload | None,
         depth_scale: float | None,
         top: int,
+        explained: bool,
+        stages: dict[str, float],
     ) -> dict[str, Any]:
+        clock = Clock(stages)
         cam = None if camera is None else read_camera(camera[1], camera[0])
         ext = None if extrinsics is None else read_extrinsics(extrinsics[1], extrinsics[0])
         obs = load_observation(rgb[1], depth[1], cam, ext, depth_scale, names=(rgb[0], depth[0]))
+        clock.lap("decode")
         with scoring:
+            clock.lap("wait")
             result = predict(obs, scorer, s.candidates, s.proposals, s.seed)
-        return {"rgb": rgb[0], "depth": depth[0], **result.to_dict(top)}
+            clock.lap("score")
+            maps = quality_maps(obs, scorer) if explained else None
+            clock.lap("maps")
+        doc = {"rgb": rgb[0], "depth": depth[0], **result.to_dict(top)}
+        if not explained:
+            return doc
+        doc = explain(doc, obs, result, scorer, maps)
+        clock.lap("document")
+        return {**doc, "stages": stages}
 
     @app.post(
         "/grasps",
@@ -173,19 +177,27 @@ def create_app(scorer: Ensemble | Expert, settings: ServeSettings | None = None)
         responses={
             200: {"model": GraspsDocument},
             400: {"model": Error},
+            401: {"model": Error},
+            408: {"model": Error},
             413: {"model": Error},
             422: {"model": Error},
         },
     )
     async def grasps(
+        request: Request,
         rgb: Annotated[UploadFile, File(description="RGB image, PNG or JPEG")],
         depth: Annotated[UploadFile, File(description=DEPTH_HELP)],
         camera: Annotated[UploadFile | None, File(description="camera_info YAML/JSON")] = None,
         extrinsics: Annotated[UploadFile | None, File(description="4x4 camera-to-base")] = None,
         depth_scale: Annotated[float | None, Form(description="metres per depth unit")] = None,
         top: Annotated[int | None, Form(description="how many grasps to return")] = None,
+        explain: Annotated[
+            bool, Query(description="add experts, weights, maps, images and stages")
+        ] = False,
     ) -> JSONResponse:
-        """The best grasps on one RGB-D image: exactly the ``ecnn predict --json`` document."""
+        """The best grasps on one RGB-D image: the ``ecnn predict --json`` document; with
+        ``?explain=true`` also each expert's quality, the gate's weights, the quality maps, the
+        depth with its holes and the time per stage (schema: ``ecnn/schemas/predict.json``)."""
         counts["requests"] += 1
 
         async def upload(f: UploadFile | None, field: str) -> Upload | None:
@@ -193,9 +205,44 @@ def create_app(scorer: Ensemble | Expert, settings: ServeSettings | None = None)
 
         files = [await upload(f, n) for f, n in ((rgb, "rgb"), (depth, "depth"))]
         extra = [await upload(f, n) for f, n in ((camera, "camera"), (extrinsics, "extrinsics"))]
+        arrived = getattr(request.state, "arrived", time.perf_counter())
+        stages = {"receive": time.perf_counter() - arrived}
         doc = await run_in_threadpool(
-            grasps_document, *files, *extra, depth_scale, s.top if top is None else top
+            grasps_document,
+            *files,
+            *extra,
+            depth_scale,
+            s.top if top is None else top,
+            explain,
+            stages,
         )
+        if explain:
+            stages["total"] = time.perf_counter() - arrived
         return JSONResponse(doc)
 
+    @app.get("/examples", response_model=Examples)
+    def examples() -> dict[str, Any]:
+        """The bundled example sets the page offers: each field's file URL."""
+        return {"examples": example_sets(s.examples)}
+
+    @app.get("/", include_in_schema=False)
+    def page() -> FileResponse:
+        """The inspector page."""
+        return FileResponse(STATIC / "index.html")
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    if s.examples is not None:
+        app.mount("/examples", StaticFiles(directory=s.examples), name="examples")
     return app
+
+
+class Clock:
+    """Seconds per stage: :meth:`lap` records the time since the previous lap under a name."""
+
+    def __init__(self, stages: dict[str, float]):
+        self.stages, self.last = stages, time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        """Record the seconds since the last lap as ``name``."""
+        now = time.perf_counter()
+        self.stages[name], self.last = now - self.last, now

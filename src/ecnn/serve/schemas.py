@@ -30,6 +30,45 @@ class Grasp(BaseModel):
     depth: float = Field(description="gripper tip depth along the optical axis, metres")
     width_m: float | None = None
     robot: RobotPose | None = None
+    experts: dict[str, float] | None = Field(
+        None, description="explain: each expert's calibrated quality (what the combiner sees)"
+    )
+    weights: dict[str, float] | None = Field(
+        None, description="explain: the gate's weight per expert (null for stacking)"
+    )
+    rectangle: list[list[float]] | None = Field(
+        None, description="explain: the 4 corners (x, y) in Cornell's order, pixels"
+    )
+
+
+class QualityMap(BaseModel):
+    """A generative expert's quality map over the image."""
+
+    quality: str = Field(description="PNG data URL, 8-bit grey, image pixels, 255 = quality 1")
+    crop: list[int] = Field(description="the expert's view: left, top, side (pixels)")
+    peak: float = Field(description="the map's largest quality")
+
+
+class Images(BaseModel):
+    """The observation the grasps are in (undistorted), as PNG data URLs."""
+
+    rgb: str
+    depth: str = Field(description="8-bit grey, near = bright, over depth_range_m")
+    holes: str = Field(description="8-bit mask: 255 where the depth had no reading")
+    depth_range_m: list[float]
+    holes_fraction: float
+
+
+class Stages(BaseModel):
+    """Seconds the request spent in each stage."""
+
+    receive: float = Field(description="the body's upload and form parsing")
+    decode: float = Field(description="reading the files, undistortion, hole filling")
+    wait: float = Field(description="waiting for the scoring lock")
+    score: float = Field(description="candidates, proposals, experts and gate")
+    maps: float = Field(description="the generative experts' quality maps")
+    document: float = Field(description="the answer with its images")
+    total: float = Field(description="from the request's arrival to the answer")
 
 
 class GraspsDocument(BaseModel):
@@ -42,6 +81,10 @@ class GraspsDocument(BaseModel):
     candidates: int
     grasps: list[Grasp]
     frame: str | None = Field(None, description="base, camera or world (when a camera is known)")
+    combiner: str | None = Field(None, description="explain: the combiner or expert:NAME")
+    maps: dict[str, QualityMap] | None = Field(None, description="explain: by expert name")
+    images: Images | None = Field(None, description="explain")
+    stages: Stages | None = Field(None, description="explain")
 
 
 class ExpertInfo(BaseModel):
@@ -74,3 +117,16 @@ class Error(BaseModel):
     """A refused request; ``error`` is the message ``ecnn predict`` prints for the same input."""
 
     error: str
+
+
+class ExampleSet(BaseModel):
+    """A bundled example: the URL of the file for each form field."""
+
+    name: str
+    files: dict[str, str]
+
+
+class Examples(BaseModel):
+    """The bundled example sets (``examples/`` of the source tree)."""
+
+    examples: list[ExampleSet]
