@@ -4,14 +4,11 @@ malformed uploads answered 4xx with the command line's message, and the server k
 from __future__ import annotations
 
 import json
-import socket
-import threading
-import time
+import urllib.request
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
-import uvicorn
 
 from ecnn.camera import Camera
 from ecnn.camera_files import camera_info_dict, read_camera, write_yaml
@@ -24,15 +21,10 @@ from ecnn.gating import create as create_gate
 from ecnn.predict import load_observation, predict
 from ecnn.serve import ServeSettings, create_app
 
-from conftest import make_scene
+from conftest import make_scene, schema_validator
+from running import running
 
 SETTINGS = ServeSettings(candidates=30, proposals=2, seed=3, top=4, max_request_bytes=2**20)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
@@ -45,18 +37,8 @@ def scorer():
 @pytest.fixture(scope="module")
 def service(scorer):
     """The app served by uvicorn in a thread; yields its client."""
-    port = _free_port()
-    config = uvicorn.Config(create_app(scorer, SETTINGS), "127.0.0.1", port, log_level="warning")
-    server = uvicorn.Server(config)
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 30
-    while not server.started and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert server.started
-    yield GraspClient(f"http://127.0.0.1:{port}", timeout_s=120)
-    server.should_exit = True
-    thread.join(10)
+    with running(create_app(scorer, SETTINGS)) as url:
+        yield GraspClient(url, timeout_s=120)
 
 
 @pytest.fixture(scope="module")
@@ -101,6 +83,44 @@ def test_grasps_equal_in_process_predict(service, scorer, files):
     g = doc["grasps"][0]
     assert {"u", "v", "angle", "width", "quality", "depth", "robot"} <= set(g)
     assert len(service.grasps(files / "rgb.png", files / "depth.png", top=2)["grasps"]) == 2
+
+
+def test_explain_adds_opinions_maps_images_and_stages(service, files):
+    plain = service.grasps(files / "rgb.png", files / "depth.png", files / "camera_info.yaml")
+    doc = service.grasps(
+        files / "rgb.png", files / "depth.png", files / "camera_info.yaml", explain=True
+    )
+    assert schema_validator("predict").is_valid(doc)
+    added = {"experts", "weights", "rectangle"}
+    assert [{k: v for k, v in g.items() if k not in added} for g in doc["grasps"]] == plain["grasps"]
+    for g in doc["grasps"]:
+        assert set(g["experts"]) == set(g["weights"]) == {"ggcnn", "gqcnn"}
+        assert g["weights"] == {"ggcnn": 0.5, "gqcnn": 0.5}  # the average gate
+        assert g["quality"] == pytest.approx(sum(g["experts"].values()) / 2)
+    assert list(doc["maps"]) == ["ggcnn"] and doc["combiner"] == "average"
+    stages = doc["stages"]
+    assert list(stages) == ["receive", "decode", "wait", "score", "maps", "document", "total"]
+    assert stages["total"] >= sum(v for k, v in stages.items() if k != "total") > 0
+
+
+def _get(service: GraspClient, path: str) -> bytes:
+    with urllib.request.urlopen(service.url + path, timeout=30) as response:
+        return response.read()
+
+
+def test_page_static_files_and_examples_are_served(service):
+    page = _get(service, "/")
+    assert b"ecnn inspector" in page and b"/static/inspector.js" in page
+    assert b"/grasps?explain=true" in _get(service, "/static/inspector.js")
+    sets = service._call("/examples")["examples"]
+    robot = next(e for e in sets if e["name"] == "robot")
+    assert robot["files"] == {
+        "camera": "/examples/robot/camera_info.yaml",
+        "depth": "/examples/robot/depth.png",
+        "extrinsics": "/examples/robot/handeye.yaml",
+        "rgb": "/examples/robot/rgb.png",
+    }
+    assert _get(service, robot["files"]["rgb"]).startswith(b"\x89PNG")
 
 
 def test_ten_concurrent_clients_get_the_same_answer(service, files):

@@ -121,7 +121,9 @@ def create_app(scorer: Ensemble | Expert, settings: ServeSettings | None = None)
 
     @app.exception_handler(HTTPException)
     async def http_error(_: Request, e: HTTPException) -> JSONResponse:
-        return refuse(e.status_code, str(e.detail))
+        response = refuse(e.status_code, str(e.detail))
+        response.headers.update(e.headers or {})
+        return response
 
     @app.get("/health", response_model=Health)
     def health() -> dict[str, Any]:

@@ -98,7 +98,7 @@ class BodyDeadline:
                 async with asyncio.timeout_at(deadline):
                     message = await receive()
             except TimeoutError:
-                raise HTTPException(408, self._message()) from None
+                raise HTTPException(408, self._message(), {"Connection": "close"}) from None
             complete = message["type"] != "http.request" or not message.get("more_body", False)
             return message
 
