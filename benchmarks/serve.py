@@ -12,45 +12,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import statistics
-import subprocess
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from ecnn.camera_files import read_camera, read_extrinsics
-from ecnn.client import GraspClient, ServiceError
+from ecnn.client import GraspClient
 from ecnn.predict import load_observation, load_scorer, predict
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _start(args: argparse.Namespace, port: int) -> subprocess.Popen:
-    cmd = [sys.executable, "-c", "from ecnn.cli import main; raise SystemExit(main())", "serve"]
-    cmd += ["--port", str(port), "--candidates", str(args.candidates), "--seed", "0"]
-    cmd += ["--expert", args.expert] if args.expert else []
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
-    return subprocess.Popen(cmd, env=env)
-
-
-def _wait(client: GraspClient, proc: subprocess.Popen) -> None:
-    deadline = time.monotonic() + 120
-    while True:
-        try:
-            client.health()
-            return
-        except ServiceError:
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise
-            time.sleep(0.3)
+from service import ROOT, free_port, start, wait
 
 
 def main() -> None:
@@ -70,11 +40,12 @@ def main() -> None:
         obs = load_observation(files[0], files[1], camera, extrinsics)
         return predict(obs, scorer, args.candidates, 5, 0).to_dict(5)
 
-    port = _free_port()
-    proc = _start(args, port)
+    port = free_port()
+    options = ["--candidates", str(args.candidates), "--seed", "0"]
+    proc = start(port, *options, *(["--expert", args.expert] if args.expert else []))
     client = GraspClient(f"http://127.0.0.1:{port}", timeout_s=300)
     try:
-        _wait(client, proc)
+        wait(client, proc)
         in_process(), client.grasps(*files)  # warm-up: first calls build pools and caches
         local, remote = [], []
         for _ in range(args.repeats):  # interleaved, so load changes hit both alike

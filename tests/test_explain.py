@@ -76,7 +76,7 @@ def test_maps_are_the_generative_experts_in_image_pixels(observation, ensemble):
     np.testing.assert_array_equal(image, quality_image(m, observation.shape))
     left, top, side = doc["maps"]["ggcnn"]["crop"]
     x, y = m.transform.to_network(left + side / 2, top + side / 2)
-    centre = m.quality[int(round(float(y))), int(round(float(x)))]
+    centre = m.quality[round(float(y)), round(float(x))]
     assert abs(image[top + side // 2, left + side // 2] / 255 - centre) < 0.02
     assert doc["maps"]["ggcnn"]["peak"] == pytest.approx(float(m.quality.max()))
 

@@ -18,13 +18,15 @@ from ecnn.experts.base import Expert, GenerativeExpert
 from ecnn.experts.maps import GraspMaps
 from ecnn.predict import Prediction
 
+
 def combiner_name(scorer: Ensemble | Expert) -> str:
     """The ensemble's combiner kind, or ``expert:NAME`` for a single expert."""
     return scorer.kind if isinstance(scorer, Ensemble) else f"expert:{scorer.name}"
 
 
 def png_data_url(image: np.ndarray) -> str:
-    """A ``data:image/png;base64,...`` URL of an 8-bit grey ``(H, W)`` or RGB ``(H, W, 3)`` image."""
+    """A ``data:image/png;base64,...`` URL of an 8-bit grey ``(H, W)`` or RGB ``(H, W, 3)``
+    image."""
     pixels = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image
     ok, encoded = cv2.imencode(".png", np.ascontiguousarray(pixels))
     if not ok:
@@ -94,8 +96,9 @@ def grasp_opinions(
     best = prediction.grasps[:top]
     corners = best.rectangles().round(2).tolist()
     if not isinstance(scorer, Ensemble):
+        only = scorer.name
         return [
-            {"experts": {scorer.name: float(g.quality)}, "weights": {scorer.name: 1.0}, "rectangle": r}
+            {"experts": {only: float(g.quality)}, "weights": {only: 1.0}, "rectangle": r}
             for g, r in zip(best, corners, strict=True)
         ]
     scores = prediction.scores
@@ -104,15 +107,13 @@ def grasp_opinions(
     q = scores.experts[: len(best)]
     seen = scorer.calibration(q) if scorer.calibration is not None else q
     rows = []
+
+    def by_name(values: np.ndarray) -> dict[str, float]:
+        return dict(zip(scorer.names, map(float, values), strict=True))
+
     for k, rect in enumerate(corners):
-        w = None if scores.weights is None else scores.weights[k]
-        rows.append(
-            {
-                "experts": dict(zip(scorer.names, map(float, seen[k]), strict=True)),
-                "weights": None if w is None else dict(zip(scorer.names, map(float, w), strict=True)),
-                "rectangle": rect,
-            }
-        )
+        w = None if scores.weights is None else by_name(scores.weights[k])
+        rows.append({"experts": by_name(seen[k]), "weights": w, "rectangle": rect})
     return rows
 
 

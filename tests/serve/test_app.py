@@ -92,7 +92,8 @@ def test_explain_adds_opinions_maps_images_and_stages(service, files):
     )
     assert schema_validator("predict").is_valid(doc)
     added = {"experts", "weights", "rectangle"}
-    assert [{k: v for k, v in g.items() if k not in added} for g in doc["grasps"]] == plain["grasps"]
+    stripped = [{k: v for k, v in g.items() if k not in added} for g in doc["grasps"]]
+    assert stripped == plain["grasps"]
     for g in doc["grasps"]:
         assert set(g["experts"]) == set(g["weights"]) == {"ggcnn", "gqcnn"}
         assert g["weights"] == {"ggcnn": 0.5, "gqcnn": 0.5}  # the average gate

@@ -81,7 +81,8 @@ def _bars(browser) -> dict[str, tuple[float, float | None]]:
 
 
 def _expected(grasp: dict) -> dict[str, tuple[float, float | None]]:
-    return {n: (q, grasp["weights"][n] if grasp["weights"] else None) for n, q in grasp["experts"].items()}
+    weights = grasp["weights"] or {}
+    return {n: (q, weights.get(n)) for n, q in grasp["experts"].items()}
 
 
 def _run(browser, wait, button: str) -> None:

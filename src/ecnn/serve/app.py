@@ -1,17 +1,20 @@
 """The grasp service as an ASGI app (FastAPI). One scorer is loaded at start and shared.
 
 Requests are served concurrently: uploads are read on the event loop, decoding, undistortion and
-the JSON document are built in worker threads, and scoring takes a lock, because an ensemble
-call sets torch's (process-wide) thread count and already spreads its experts over the cores.
+the JSON document are built in worker threads, and scoring runs on one dedicated thread, one
+request at a time: an ensemble call sets torch's (process-wide) thread count and already spreads
+its experts over the cores, and torch's per-thread state, made again on every new thread, made
+the resident memory grow (+200 MB in 30 calls from fresh threads, flat from one thread).
 Bad input gets a 4xx whose ``error`` is the message ``ecnn predict`` prints for it.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
-import threading
 import time
 from collections.abc import AsyncIterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
@@ -24,11 +27,13 @@ from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException
 
 from ecnn.camera_files import read_camera, read_extrinsics
+from ecnn.data.sample import Sample
 from ecnn.ensemble import Ensemble
 from ecnn.errors import EcnnError
 from ecnn.experts.base import Expert
-from ecnn.explain import combiner_name, explain, quality_maps
-from ecnn.predict import load_observation, predict
+from ecnn.explain import combiner_name, quality_maps
+from ecnn.explain import explain as explain_document
+from ecnn.predict import Prediction, load_observation, predict
 from ecnn.serve.guard import BearerToken, BodyDeadline, BodyLimit
 from ecnn.serve.schemas import Error, Examples, Experts, GraspsDocument, Health
 
@@ -84,13 +89,14 @@ def create_app(scorer: Ensemble | Expert, settings: ServeSettings | None = None)
     """The service around an already loaded ensemble or expert."""
     s = settings or ServeSettings()
     combiner = combiner_name(scorer)
-    scoring = threading.Lock()
+    scoring = ThreadPoolExecutor(1, thread_name_prefix="ecnn-scoring")
     counts = {"requests": 0, "errors": 0}
     started = time.monotonic()
 
     @contextlib.asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
         yield
+        scoring.shutdown()
         if isinstance(scorer, Ensemble):
             scorer.close()
 
@@ -145,33 +151,24 @@ def create_app(scorer: Ensemble | Expert, settings: ServeSettings | None = None)
         ]
         return {"combiner": combiner, "experts": rows}
 
-    def grasps_document(
+    def observe(
         rgb: Upload,
         depth: Upload,
         camera: Upload | None,
         extrinsics: Upload | None,
         depth_scale: float | None,
-        top: int,
-        explained: bool,
-        stages: dict[str, float],
-    ) -> dict[str, Any]:
-        clock = Clock(stages)
+    ) -> Sample:
         cam = None if camera is None else read_camera(camera[1], camera[0])
         ext = None if extrinsics is None else read_extrinsics(extrinsics[1], extrinsics[0])
-        obs = load_observation(rgb[1], depth[1], cam, ext, depth_scale, names=(rgb[0], depth[0]))
-        clock.lap("decode")
-        with scoring:
-            clock.lap("wait")
-            result = predict(obs, scorer, s.candidates, s.proposals, s.seed)
-            clock.lap("score")
-            maps = quality_maps(obs, scorer) if explained else None
-            clock.lap("maps")
-        doc = {"rgb": rgb[0], "depth": depth[0], **result.to_dict(top)}
-        if not explained:
-            return doc
-        doc = explain(doc, obs, result, scorer, maps)
-        clock.lap("document")
-        return {**doc, "stages": stages}
+        return load_observation(rgb[1], depth[1], cam, ext, depth_scale, names=(rgb[0], depth[0]))
+
+    def score(obs: Sample, explained: bool, clock: Clock) -> tuple[Prediction, dict | None]:
+        clock.lap("wait")
+        result = predict(obs, scorer, s.candidates, s.proposals, s.seed)
+        clock.lap("score")
+        maps = quality_maps(obs, scorer) if explained else None
+        clock.lap("maps")
+        return result, maps
 
     @app.post(
         "/grasps",
@@ -209,17 +206,17 @@ def create_app(scorer: Ensemble | Expert, settings: ServeSettings | None = None)
         extra = [await upload(f, n) for f, n in ((camera, "camera"), (extrinsics, "extrinsics"))]
         arrived = getattr(request.state, "arrived", time.perf_counter())
         stages = {"receive": time.perf_counter() - arrived}
-        doc = await run_in_threadpool(
-            grasps_document,
-            *files,
-            *extra,
-            depth_scale,
-            s.top if top is None else top,
-            explain,
-            stages,
-        )
+        clock = Clock(stages)
+        obs = await run_in_threadpool(observe, *files, *extra, depth_scale)
+        clock.lap("decode")
+        loop = asyncio.get_running_loop()
+        result, maps = await loop.run_in_executor(scoring, score, obs, explain, clock)
+        top = s.top if top is None else top
+        doc = {"rgb": files[0][0], "depth": files[1][0], **result.to_dict(top)}
         if explain:
-            stages["total"] = time.perf_counter() - arrived
+            doc = await run_in_threadpool(explain_document, doc, obs, result, scorer, maps)
+            clock.lap("document")
+            doc["stages"] = {**stages, "total": time.perf_counter() - arrived}
         return JSONResponse(doc)
 
     @app.get("/examples", response_model=Examples)

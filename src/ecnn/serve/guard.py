@@ -14,7 +14,7 @@ from starlette.responses import JSONResponse
 DRAIN_FACTOR = 4
 """A refused body is read (and dropped) up to this many times the size limit before the answer."""
 API_ROUTES = ("/grasps", "/experts")
-"""The routes a ``--token`` guards; the page, its static files, ``/health`` and the docs stay open."""
+"""The routes a ``--token`` guards; the page, its files, ``/health`` and the docs stay open."""
 
 App = Callable[..., Awaitable[None]]
 
