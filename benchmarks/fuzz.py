@@ -14,6 +14,9 @@ or from the other view of the same kind -- and runs the reader a user would run 
 Cases run in ``--workers`` worker processes that the driver restarts after a hang or a crash.
 Run: ``python benchmarks/fuzz.py --mutations 2000 --seed 0 [--workers 2] [--formats a,b]``;
 prints JSON with per-format counts and the first untyped examples.
+
+``--http N`` fuzzes ``POST /grasps`` of a real ``ecnn serve`` instead: N mutated multipart
+bodies (``benchmarks/fuzz_http.py``), e.g. ``python benchmarks/fuzz.py --http 1000 --seed 0``.
 """
 
 from __future__ import annotations
@@ -235,10 +238,22 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--timeout", type=float, default=30.0, help="seconds per case")
     parser.add_argument("--formats", help=f"comma-separated subset of {','.join(BY_NAME)}")
+    parser.add_argument("--http", type=int, metavar="N", help="fuzz POST /grasps: N bodies")
+    parser.add_argument(
+        "--serve-options",
+        default="--candidates 20",
+        help="options of the fuzzed ecnn serve (default: the bundled ensemble, 20 candidates)",
+    )
     parser.add_argument("--worker", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
         worker(args.worker, args.seed)
+        return
+    if args.http is not None:
+        import fuzz_http
+
+        options = tuple(args.serve_options.split())
+        print(json.dumps(fuzz_http.run(args.http, args.seed, args.timeout, options), indent=1))
         return
     formats = tuple(args.formats.split(",")) if args.formats else None
     unknown = set(formats or ()) - set(BY_NAME)

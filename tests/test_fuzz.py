@@ -9,6 +9,7 @@ import numpy as np
 from conftest import load_benchmark
 
 fuzz = load_benchmark("fuzz")
+fuzz_http = load_benchmark("fuzz_http")
 SAMPLE = 30
 
 
@@ -39,3 +40,28 @@ def test_a_crash_and_a_hang_are_counted_and_the_run_goes_on(shared_data: Path, t
     labels = counts["cornell-labels"]
     assert labels["ok"] + labels["typed"] == 1
     assert all(e["exit"] < 0 for e in report["examples"]["self-test-crash"])  # killed by a signal
+
+
+def test_multipart_cases_are_seeded_and_mutate_the_named_region(tmp_path: Path):
+    pieces = fuzz_http.segments(fuzz_http.seed_parts(tmp_path))
+    seed_body = b"".join(p for _, p in pieces)
+    cases = [fuzz_http.case(pieces, 0, k) for k in range(60)]
+    assert cases == [fuzz_http.case(pieces, 0, k) for k in range(60)]
+    assert {c[0] for c in cases} == set(fuzz_http.REGIONS)
+    for region, body, content_type, _ in cases:
+        if region == "content-type":
+            assert body == seed_body and content_type.isascii()
+        else:
+            assert content_type.endswith(fuzz_http.BOUNDARY)
+    changed = [c for c in cases if c[0] == "file"]
+    assert sum(body != seed_body for _, body, _, _ in changed) >= len(changed) - 1
+
+
+def test_sampled_multipart_bodies_get_answers_not_server_errors():
+    report = fuzz_http.run(
+        12, seed=0, timeout=60, options=("--expert", "gqcnn", "--candidates", "5")
+    )
+    totals = report["totals"]
+    assert totals["ok"] + totals["refused"] == 12, report["examples"]
+    assert totals["ok"] > 0 and totals["refused"] > 0  # neither vacuous
+    assert report["service_health"]["status"] == "ok"
