@@ -1,4 +1,5 @@
-"""A served app for the service's tests: uvicorn on a free loopback port in a thread."""
+"""What the service's tests share: an app served by uvicorn on a free loopback port in a
+thread, and a scene written as the files a client uploads."""
 
 from __future__ import annotations
 
@@ -7,9 +8,14 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import uvicorn
 from fastapi import FastAPI
+
+from ecnn.data.images import write_depth_png, write_png
+
+from conftest import make_scene
 
 
 def free_port() -> int:
@@ -35,3 +41,11 @@ def running(app: FastAPI) -> Iterator[str]:
     finally:
         server.should_exit = True
         thread.join(10)
+
+
+def write_scene(folder: Path) -> Path:
+    """A 300x300 synthetic scene as ``rgb.png`` and a 16-bit millimetre ``depth.png``."""
+    scene = make_scene(size=300)
+    write_png(folder / "rgb.png", scene.rgb)
+    write_depth_png(folder / "depth.png", scene.depth)
+    return folder

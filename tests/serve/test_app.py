@@ -14,15 +14,14 @@ from ecnn.camera import Camera
 from ecnn.camera_files import camera_info_dict, read_camera, write_yaml
 from ecnn.cli import main
 from ecnn.client import GraspClient, ServiceError, multipart
-from ecnn.data.images import write_depth_png, write_png
 from ecnn.ensemble import Ensemble
 from ecnn.experts import create
 from ecnn.gating import create as create_gate
 from ecnn.predict import load_observation, predict
 from ecnn.serve import ServeSettings, create_app
 
-from conftest import make_scene, schema_validator
-from running import running
+from conftest import schema_validator
+from running import running, write_scene
 
 SETTINGS = ServeSettings(candidates=30, proposals=2, seed=3, top=4, max_request_bytes=2**20)
 
@@ -44,10 +43,7 @@ def service(scorer):
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     """A 300x300 scene as a 16-bit millimetre PNG pair with its camera_info."""
-    folder = tmp_path_factory.mktemp("robot")
-    scene = make_scene(size=300)
-    write_png(folder / "rgb.png", scene.rgb)
-    write_depth_png(folder / "depth.png", scene.depth)
+    folder = write_scene(tmp_path_factory.mktemp("robot"))
     write_yaml(folder / "camera_info.yaml", camera_info_dict(Camera.overhead()))
     write_yaml(folder / "handeye.yaml", {"matrix": Camera.overhead().extrinsics.tolist()})
     return folder

@@ -14,12 +14,10 @@ import pytest
 
 from ecnn.cli import main
 from ecnn.client import GraspClient, ServiceError
-from ecnn.data.images import write_depth_png, write_png
 from ecnn.experts import create
 from ecnn.serve import ServeSettings, create_app
 
-from conftest import make_scene
-from running import running
+from running import running, write_scene
 
 TOKEN = "s3cret-token"
 TIMEOUT_S = 2.0
@@ -27,11 +25,7 @@ TIMEOUT_S = 2.0
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("scene")
-    scene = make_scene(size=300)
-    write_png(folder / "rgb.png", scene.rgb)
-    write_depth_png(folder / "depth.png", scene.depth)
-    return folder
+    return write_scene(tmp_path_factory.mktemp("scene"))
 
 
 @pytest.fixture(scope="module")
