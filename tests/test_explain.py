@@ -15,7 +15,7 @@ from ecnn.ensemble import Ensemble
 from ecnn.experts import create
 from ecnn.explain import explain, quality_image
 from ecnn.gating import create as create_gate
-from ecnn.gating.calibration import PlattCalibration
+from ecnn.gating.calibration import PlattCalibration, Stacking
 from ecnn.predict import load_observation, predict
 
 from conftest import make_scene, schema_validator
@@ -96,3 +96,16 @@ def test_depth_holes_and_a_single_expert(observation):
     assert g["experts"] == {"gqcnn": g["quality"]} and g["weights"] == {"gqcnn": 1.0}
     assert doc["maps"] == {} and doc["combiner"] == "expert:gqcnn"
     assert schema_validator("predict").is_valid(doc)
+
+
+def test_stacking_has_no_per_expert_weights(observation):
+    ens = Ensemble([create("ggcnn"), create("gqcnn")], Stacking(np.array([1.0, 0.5]), -0.2))
+    try:
+        result = predict(observation, ens, 20, 1, 0)
+        doc = explain(result.to_dict(2), observation, result, ens)
+    finally:
+        ens.close()
+    assert all(
+        g["weights"] is None and set(g["experts"]) == {"ggcnn", "gqcnn"} for g in doc["grasps"]
+    )
+    assert doc["combiner"] == "stacking" and schema_validator("predict").is_valid(doc)

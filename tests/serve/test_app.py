@@ -19,6 +19,7 @@ from ecnn.experts import create
 from ecnn.gating import create as create_gate
 from ecnn.predict import load_observation, predict
 from ecnn.serve import ServeSettings, create_app
+from ecnn.serve.schemas import GraspsDocument
 
 from conftest import schema_validator
 from running import running, write_scene
@@ -87,6 +88,7 @@ def test_explain_adds_opinions_maps_images_and_stages(service, files):
         files / "rgb.png", files / "depth.png", files / "camera_info.yaml", explain=True
     )
     assert schema_validator("predict").is_valid(doc)
+    GraspsDocument.model_validate(doc)  # the OpenAPI page's description of it
     added = {"experts", "weights", "rectangle"}
     stripped = [{k: v for k, v in g.items() if k not in added} for g in doc["grasps"]]
     assert stripped == plain["grasps"]
