@@ -21,7 +21,8 @@ App = Callable[..., Awaitable[None]]
 
 async def drain(receive: Callable, seen: int, limit: int, timeout_s: float) -> None:
     """Read and drop the rest of a request body: up to ``limit`` bytes in all (``seen`` so far)
-    and ``timeout_s`` seconds, so a client still sending gets the answer, not a reset."""
+    and ``timeout_s`` seconds (or the :class:`BodyDeadline`), so a client still sending gets the
+    answer, not a reset."""
     try:
         async with asyncio.timeout(timeout_s):
             while seen <= limit:
@@ -29,7 +30,7 @@ async def drain(receive: Callable, seen: int, limit: int, timeout_s: float) -> N
                 seen += len(message.get("body", b""))
                 if message["type"] != "http.request" or not message.get("more_body", False):
                     return
-    except TimeoutError:
+    except (TimeoutError, HTTPException):  # HTTPException: the body's deadline passed
         return
 
 
