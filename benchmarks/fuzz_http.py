@@ -27,7 +27,7 @@ from ecnn.camera_files import camera_info_dict, read_camera, write_yaml
 from ecnn.client import GraspClient, ServiceError
 from ecnn.data.images import read_depth, write_depth_png, write_png
 from fuzz import mutate
-from service import ROOT, free_port, start, wait
+from service import ROOT, free_port, start, stop, wait
 
 REGIONS = ("boundary", "headers", "field-name", "file", "content-type", "anywhere")
 OUTCOMES = ("ok", "refused", "5xx", "no_answer", "hang", "crash")
@@ -148,8 +148,7 @@ def run(
                 examples.append({"case": k, "region": region, "outcome": outcome})
         health = client.health()
     finally:
-        proc.terminate()
-        proc.wait(30)
+        stopped = stop(proc)
     return {
         "bodies": bodies,
         "seed": seed,
@@ -159,5 +158,6 @@ def run(
         "regions": counts,
         "totals": {o: sum(c[o] for c in counts.values()) for o in OUTCOMES},
         "service_health": health,
+        "service_exit": stopped,
         "examples": examples,
     }

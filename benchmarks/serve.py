@@ -20,7 +20,7 @@ from pathlib import Path
 from ecnn.camera_files import read_camera, read_extrinsics
 from ecnn.client import GraspClient
 from ecnn.predict import load_observation, load_scorer, predict
-from service import ROOT, free_port, start, wait
+from service import ROOT, free_port, start, stop, wait
 
 
 def main() -> None:
@@ -63,8 +63,7 @@ def main() -> None:
                 list(pool.map(lambda _: client.grasps(*files), range(n)))
             throughput[str(clients)] = round(n / (time.perf_counter() - t), 3)
     finally:
-        proc.terminate()
-        proc.wait(30)
+        stop(proc)
     ratio = statistics.median(remote) / statistics.median(local)
     print(
         json.dumps(

@@ -48,3 +48,13 @@ def rss_mb(pid: int) -> float:
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024
     raise RuntimeError(f"no VmRSS for process {pid}")
+
+
+def stop(proc: subprocess.Popen, grace_s: float = 30) -> int:
+    """Stop the service (SIGTERM, then SIGKILL after ``grace_s``); its exit status."""
+    proc.terminate()
+    try:
+        return proc.wait(grace_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.wait()

@@ -27,7 +27,7 @@ import numpy as np
 
 from ecnn.client import GraspClient, multipart
 from ecnn.data.images import write_png
-from service import ROOT, free_port, rss_mb, start, wait
+from service import ROOT, free_port, rss_mb, start, stop, wait
 
 TOKEN = "soak"
 EXPECTED = {
@@ -180,8 +180,7 @@ def main() -> None:
         seconds = time.monotonic() - started
         alive = proc.poll() is None
     finally:
-        proc.terminate()
-        proc.wait(30)
+        stopped = stop(proc)
     statuses: dict[str, dict[str, int]] = {}
     for kind, status, _ in results:
         statuses.setdefault(kind, {}).setdefault(str(status), 0)
@@ -199,6 +198,7 @@ def main() -> None:
         "body_timeout_s": args.body_timeout,
         "seconds": round(seconds, 1),
         "server_alive": alive,
+        "server_exit": stopped,
         "status_5xx": sum(500 <= s < 600 for _, s, _ in results),
         "unexpected_status": unexpected,
         "statuses": statuses,
