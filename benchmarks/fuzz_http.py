@@ -1,10 +1,11 @@
 """Byte-level fuzzing of ``POST /grasps`` through a real ``ecnn serve`` process.
 
-The seed request is a valid multipart body: the example set shrunk to 160x120 (RGB, 16-bit
+The seed request is a valid multipart body: the example set shrunk to 320x240 (RGB, 16-bit
 depth PNG, camera_info, hand-eye), with ``top``. Each case mutates one region of it with
 :func:`fuzz.mutate` -- a boundary line, a part's headers, a field name, a file's bytes, the
 request's ``Content-Type`` header (its boundary) or anywhere in the body -- and sends it with a
-correct ``Content-Length`` (half the cases with ``?explain=true``). Outcomes:
+correct ``Content-Length`` (half the cases with ``?explain=true``); the unmutated seed must
+be answered 2xx first. Outcomes:
 
 - ``ok``: 2xx; ``refused``: 4xx (the service's typed answer);
 - ``5xx``: a server error (examples are kept); ``no_answer``: the connection closed unanswered;
@@ -32,11 +33,11 @@ from service import ROOT, free_port, start, stop, wait
 REGIONS = ("boundary", "headers", "field-name", "file", "content-type", "anywhere")
 OUTCOMES = ("ok", "refused", "5xx", "no_answer", "hang", "crash")
 BOUNDARY = "ecnnfuzzboundary7d41"
-SIZE = (160, 120)
+SIZE = (320, 240)
 
 
 def seed_parts(folder: Path) -> dict[str, tuple[str | None, bytes]]:
-    """The seed request's form: the example set at 160x120 (same aspect ratio, so the
+    """The seed request's form: the example set at 320x240 (same aspect ratio, so the
     camera_info still fits) and ``top``."""
     example = ROOT / "examples" / "robot"
     rgb = cv2.cvtColor(cv2.imread(str(example / "rgb.png")), cv2.COLOR_BGR2RGB)
@@ -127,6 +128,11 @@ def run(
     started = time.monotonic()
     try:
         wait(client, proc)
+        seed_body = b"".join(p for _, p in pieces)
+        content_type = f"multipart/form-data; boundary={BOUNDARY}"
+        control = send(port, seed_body, content_type, True, timeout)
+        if control != "ok":  # else every case would be refused for the seed's sake
+            raise RuntimeError(f"the unmutated seed request got {control}, not ok")
         for k in range(bodies):
             region, body, content_type, explain = case(pieces, seed, k)
             outcome = send(port, body, content_type, explain, timeout)
