@@ -148,6 +148,8 @@ def test_the_page_shows_what_the_api_says(page, service, tmp_path):
     assert not find("id", "error").is_displayed()
     assert float(results.get_attribute("data-best")) == api["grasps"][0]["quality"]
     assert _bars(browser) == first
+    find("css selector", '#grasp-list tr[data-rank="2"]').click()  # the screenshot's selection
+    assert _bars(browser) == _expected(api["grasps"][2])
 
     shot = Path(os.environ.get("ECNN_INSPECTOR_SCREENSHOT") or tmp_path / "inspector.png")
     browser.execute_script("window.scrollTo(0, 0)")
