@@ -4,7 +4,8 @@ Requests are served concurrently: uploads are read on the event loop, decoding, 
 the JSON document are built in worker threads, and scoring runs on one dedicated thread, one
 request at a time: an ensemble call sets torch's (process-wide) thread count and already spreads
 its experts over the cores, and torch's per-thread state, made again on every new thread, made
-the resident memory grow (+200 MB in 30 calls from fresh threads, flat from one thread).
+the resident memory grow (GQ-CNN, 30 calls: 569-683 MB from fresh threads, a flat 481 MB from
+one thread).
 Bad input gets a 4xx whose ``error`` is the message ``ecnn predict`` prints for it.
 """
 
