@@ -106,15 +106,15 @@ def grasp_opinions(
         raise ConfigError("the prediction holds no expert scores to explain")
     q = scores.experts[: len(best)]
     seen = scorer.calibration(q) if scorer.calibration is not None else q
-    rows = []
 
-    def by_name(values: np.ndarray) -> dict[str, float]:
-        return dict(zip(scorer.names, map(float, values), strict=True))
+    def by_name(values: np.ndarray | None) -> dict[str, float] | None:
+        return None if values is None else dict(zip(scorer.names, map(float, values), strict=True))
 
-    for k, rect in enumerate(corners):
-        w = None if scores.weights is None else by_name(scores.weights[k])
-        rows.append({"experts": by_name(seen[k]), "weights": w, "rectangle": rect})
-    return rows
+    w = [None] * len(best) if scores.weights is None else scores.weights
+    return [
+        {"experts": by_name(seen[k]), "weights": by_name(w[k]), "rectangle": r}
+        for k, r in enumerate(corners)
+    ]
 
 
 def explain(
