@@ -30,7 +30,9 @@ def files(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def url():
-    settings = ServeSettings(candidates=10, proposals=0, body_timeout_s=TIMEOUT_S, token=TOKEN)
+    settings = ServeSettings(
+        candidates=10, proposals=0, max_request_bytes=2**20, body_timeout_s=TIMEOUT_S, token=TOKEN
+    )
     with running(create_app(create("gqcnn"), settings)) as base:
         yield base
 
@@ -114,6 +116,14 @@ def test_a_slow_body_is_cut_at_the_deadline(url):
     # closed at the deadline; the 408 can be lost to the reset of a client still sending
     assert answer.startswith(b"HTTP/1.1 408") or answer == b""
     assert TIMEOUT_S <= time.monotonic() - started < TIMEOUT_S + 3
+
+
+def test_a_stalled_body_over_the_limit_gets_its_413_at_the_deadline(url):
+    sock = _send_headers(url, 5 * 2**20)  # declared too large, then silence
+    started = time.monotonic()
+    answer = _answer(sock)
+    assert answer.startswith(b"HTTP/1.1 413"), answer[:200]
+    assert TIMEOUT_S - 0.5 <= time.monotonic() - started < TIMEOUT_S + 3
 
 
 def _serve_command(monkeypatch, caplog, args: list[str]) -> dict:

@@ -16,6 +16,9 @@ DRAIN_FACTOR = 4
 API_ROUTES = ("/grasps", "/experts")
 """The routes a ``--token`` guards; the page, its files, ``/health`` and the docs stay open."""
 
+CLOSE = {"Connection": "close"}
+"""Sent with a refusal that may leave part of the body unread: the connection ends with it."""
+
 App = Callable[..., Awaitable[None]]
 
 
@@ -51,7 +54,7 @@ class BodyLimit:
         declared = dict(scope["headers"]).get(b"content-length", b"0")
         if declared.isdigit() and int(declared) > self.max_bytes:
             await drain(receive, 0, DRAIN_FACTOR * self.max_bytes, self.timeout_s)
-            await JSONResponse({"error": self._message()}, 413)(scope, receive, send)
+            await JSONResponse({"error": self._message()}, 413, CLOSE)(scope, receive, send)
             return
         seen = 0
 
@@ -62,7 +65,7 @@ class BodyLimit:
             if seen > self.max_bytes:
                 if message.get("more_body", False):
                     await drain(receive, seen, DRAIN_FACTOR * self.max_bytes, self.timeout_s)
-                raise HTTPException(413, self._message())
+                raise HTTPException(413, self._message(), CLOSE)
             return message
 
         await self.app(scope, limited, send)
@@ -99,7 +102,7 @@ class BodyDeadline:
                 async with asyncio.timeout_at(deadline):
                     message = await receive()
             except TimeoutError:
-                raise HTTPException(408, self._message(), {"Connection": "close"}) from None
+                raise HTTPException(408, self._message(), CLOSE) from None
             complete = message["type"] != "http.request" or not message.get("more_body", False)
             return message
 
@@ -127,5 +130,5 @@ class BearerToken:
         await drain(receive, 0, self.max_bytes, self.timeout_s)
         why = "missing" if given is None else "wrong"
         message = f"{why} API token: send 'Authorization: Bearer TOKEN' (the service's --token)"
-        headers = {"WWW-Authenticate": 'Bearer realm="ecnn"'}
+        headers = {"WWW-Authenticate": 'Bearer realm="ecnn"', **CLOSE}
         await JSONResponse({"error": message}, 401, headers=headers)(scope, receive, send)
