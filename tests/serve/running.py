@@ -1,0 +1,51 @@
+"""What the service's tests share: an app served by uvicorn on a free loopback port in a
+thread, and a scene written as the files a client uploads."""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import uvicorn
+from fastapi import FastAPI
+
+from ecnn.data.images import write_depth_png, write_png
+
+from conftest import make_scene
+
+
+def free_port() -> int:
+    """A loopback port nobody listens on now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def running(app: FastAPI) -> Iterator[str]:
+    """Serve ``app`` until the block ends; yields its base URL."""
+    port = free_port()
+    server = uvicorn.Server(uvicorn.Config(app, "127.0.0.1", port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not server.started and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert server.started
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.should_exit = True
+        thread.join(10)
+
+
+def write_scene(folder: Path) -> Path:
+    """A 300x300 synthetic scene as ``rgb.png`` and a 16-bit millimetre ``depth.png``."""
+    scene = make_scene(size=300)
+    write_png(folder / "rgb.png", scene.rgb)
+    write_depth_png(folder / "depth.png", scene.depth)
+    return folder
