@@ -1,7 +1,8 @@
 """The ensemble: experts scored side by side, combined as ``y = sum_i g_i(x) * y_i(x)``.
 
 One call is cut into work units: a generative expert's maps (computed once per image, however
-many candidates are scored and proposed), chunks of a classifier's candidates, and the gate's
+many candidates are scored and proposed), the candidate sampler (when given one: it runs beside
+the maps, which do not need the candidates), chunks of a classifier's candidates, and the gate's
 weights, which need the input but not the experts' opinions and so overlap with them. The units
 run in a pool of ``workers`` threads (default: one per core, at most one per expert), each with
 ``cores // workers`` torch intra-op threads, longest expected unit first: each unit's cost is
@@ -36,6 +37,13 @@ from ecnn.gating.calibration import PlattCalibration, Stacking
 from ecnn.gating.inputs import gate_input
 from ecnn.grasp import GraspBatch
 from ecnn.parallel import Unit, UnitPool
+
+Candidates = GraspBatch | Callable[[], GraspBatch]
+"""Grasps to score, or a function returning them (run in the pool, beside the maps)."""
+
+SAMPLER = -1
+"""The unit member that samples the candidates, when :meth:`Ensemble.propose` is given a
+function for them."""
 
 
 @dataclass
@@ -103,17 +111,16 @@ class Ensemble:
 
     # --- running the experts -------------------------------------------------------------
     def _jobs(self, n: int, gate: bool = True) -> list[Unit]:
-        """The first pass's units for ``n`` candidates, longest expected first: (expert index,
-        or the expert count for the gate; candidate slice, or None for the whole image).
+        """The units that score ``n`` candidates, longest expected first: (expert index, or the
+        expert count for the gate; candidate slice, or None for the whole image).
 
-        Generative experts and the image gate work on the whole image; a classifier's and the
-        crop gate's candidates are cut into chunks, so the work spreads evenly over the workers.
+        The image gate works on the whole image; a classifier's and the crop gate's candidates
+        are cut into chunks, so the work spreads evenly over the workers. (Generative experts
+        compute their maps beforehand, in :meth:`_run`'s first units.)
         """
-        whole = [i for i, e in enumerate(self.experts) if isinstance(e, GenerativeExpert)]
+        whole = [len(self.experts)] if gate and self.gate_input == "image" else []
         split = [i for i, e in enumerate(self.experts) if not isinstance(e, GenerativeExpert)]
-        if gate and self.gate_input == "image":
-            whole.append(len(self.experts))
-        elif gate and self.gate_input == "crops":
+        if gate and self.gate_input == "crops":
             split.append(len(self.experts))
         chunks = self._units.chunks(n)
         return self._units.order(
@@ -140,7 +147,7 @@ class Ensemble:
     def _run(
         self,
         observation: Sample,
-        candidates: GraspBatch,
+        candidates: Candidates,
         k: int,
         place: Callable[[GraspBatch], GraspBatch] | None = None,
         gate: bool = True,
@@ -148,24 +155,30 @@ class Ensemble:
         """Every expert's quality on ``candidates`` plus ``k`` proposals per generative expert,
         and (with ``gate``, for a gate that looks at the input) the gate's weights on them.
 
-        First pass, all at once: generative experts compute their maps, propose and read out
-        the candidates; classifiers and the gate work on chunks of the candidates. Second pass:
-        the proposals.
+        First units: the generative experts' maps and proposals, and, where ``candidates`` is a
+        function (a sampler), the candidates beside them. As soon as the candidates are known,
+        the classifiers and the gate score them in chunks, queued behind the maps; the
+        generative experts read the candidates off their maps. Last: the proposals.
         """
         obs = self._shared(observation)
         n = len(self.experts)
+        lazy = callable(candidates)
+        generative = [i for i, e in enumerate(self.experts) if isinstance(e, GenerativeExpert)]
 
-        def first(job: Unit) -> tuple[object, GraspBatch, Any]:
-            i, part = job
-            grasps = candidates if part is None else candidates[part]
-            if i == n:
-                return None, GraspBatch.empty(), self._weights(obs, grasps)
+        def maps_of(job: Unit) -> Any:
+            i = job[0]
+            if i == SAMPLER:
+                return candidates()  # type: ignore[operator]
             e = self.experts[i]
-            if part is None:
-                m = e.maps(obs)
-                props = e.propose(obs, k, m) if k > 0 else GraspBatch.empty()
-                return m, props, e.read_out(m, grasps)
-            return None, GraspBatch.empty(), e.score(obs, grasps)
+            m = e.maps(obs)
+            return m, e.propose(obs, k, m) if k > 0 else GraspBatch.empty()
+
+        def score(job: Unit) -> Any:
+            i, part = job
+            grasps = cands if part is None else cands[part]
+            if i == n:
+                return self._weights(obs, grasps)
+            return self.experts[i].score(obs, grasps)
 
         def second(i: int) -> Any:
             if i == n:
@@ -173,15 +186,20 @@ class Ensemble:
             e, m = self.experts[i], maps[i]
             return e.read_out(m, proposals) if m is not None else e.score(obs, proposals)
 
-        jobs = self._jobs(len(candidates), gate)
-        results = self._units.run(first, jobs)
+        first = [(i, None) for i in generative] + ([(SAMPLER, None)] if lazy else [])
+        first = self._units.order(first)
+        started = dict(zip(first, self._units.submit(maps_of, first), strict=True))
+        cands: GraspBatch = started[SAMPLER, None].result() if lazy else candidates  # type: ignore[assignment]
+        jobs = self._jobs(len(cands), gate)
+        scored = self._units.submit(score, jobs)
         maps: list[Any] = [None] * n
-        pieces: list[list[tuple[int, Any]]] = [[] for _ in range(n + 1)]
         props: list[GraspBatch] = [GraspBatch.empty()] * n
-        for (i, part), (m, p, out) in zip(jobs, results, strict=True):
-            pieces[i].append((0 if part is None else part.start, out))
-            if part is None and i < n:
-                maps[i], props[i] = m, p
+        pieces: list[list[tuple[int, Any]]] = [[] for _ in range(n + 1)]
+        for i in generative:
+            maps[i], props[i] = started[i, None].result()
+            pieces[i].append((0, self.experts[i].read_out(maps[i], cands)))
+        for (i, part), f in zip(jobs, scored, strict=True):
+            pieces[i].append((0 if part is None else part.start, f.result()))
         ordered = [[out for _, out in sorted(p, key=lambda x: x[0])] for p in pieces]
         q = np.stack([np.concatenate(p) for p in ordered[:n]], axis=1)
         w = torch.cat(ordered[n]) if ordered[n] else None
@@ -192,7 +210,7 @@ class Ensemble:
             more = self._units.map(second, range(n + (w is not None)))
             q = np.concatenate([q, np.stack(more[:n], axis=1)])
             w = None if w is None else torch.cat([w, more[n]])
-        return GraspBatch.concat([candidates, proposals]), q, w
+        return GraspBatch.concat([cands, proposals]), q, w
 
     def expert_qualities(self, observation: Sample, grasps: GraspBatch) -> np.ndarray:
         """Every expert's quality ``(N, n)`` on the grasps, experts running concurrently."""
@@ -229,14 +247,16 @@ class Ensemble:
     def propose(
         self,
         observation: Sample,
-        candidates: GraspBatch,
+        candidates: Candidates,
         k: int = 5,
         place: Callable[[GraspBatch], GraspBatch] | None = None,
     ) -> tuple[GraspBatch, EnsembleScore]:
         """Candidates merged with ``k`` proposals per generative expert, all scored, best first.
 
-        ``place`` (e.g. :func:`ecnn.sim.sampler.place_grasps`) sets the proposals' gripper depth
-        before they are scored. The returned grasps carry the ensemble quality.
+        ``candidates`` may be a function that samples them: it then runs beside the generative
+        experts' maps, which do not need them. ``place`` (e.g.
+        :func:`ecnn.sim.sampler.place_grasps`) sets the proposals' gripper depth before they are
+        scored. The returned grasps carry the ensemble quality.
         """
         grasps, q, w = self._run(observation, candidates, k, place)
         result = self.combine(observation, grasps, q, w)

@@ -12,7 +12,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import torch
@@ -54,15 +54,23 @@ class UnitPool:
 
     def run(self, fn: Callable[[Unit], Any], units: Sequence[Unit]) -> list[Any]:
         """``fn(unit)`` for each unit, in that order, concurrently; durations are learned."""
-        return self.map(lambda unit: self._timed(fn, unit), units)
+        return [f.result() for f in self.submit(fn, units)]
+
+    def submit(self, fn: Callable[[Unit], Any], units: Sequence[Unit]) -> list[Future]:
+        """Start ``fn(unit)`` for each unit, queued in that order behind the work already
+        queued; the futures of their results. Durations are learned."""
+        pool = self._started()
+        return [pool.submit(self._timed, fn, unit) for unit in units]
 
     def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
         """``fn(item)`` for each item, concurrently; results in the items' order."""
+        return list(self._started().map(fn, items))
+
+    def _started(self) -> ThreadPoolExecutor:
         with self._lock:
             if self._pool is None:
                 self._pool = _start_pool(self.workers, self.threads)
-            pool = self._pool
-        return list(pool.map(fn, items))
+            return self._pool
 
     def close(self) -> None:
         """Stop the threads (a later call starts new ones)."""

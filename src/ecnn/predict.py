@@ -139,14 +139,17 @@ def predict(
     camera = observation.camera or default_camera(observation.shape)
     frame = observation.meta.get("frame", "world")
     rng = np.random.default_rng(seed)
-    cand, _ = sample_grasps(observation.depth, camera, candidates, rng, observation.mask)
+
+    def sample() -> GraspBatch:
+        return sample_grasps(observation.depth, camera, candidates, rng, observation.mask)[0]
 
     def place(g: GraspBatch) -> GraspBatch:
         return place_grasps(observation.depth, camera, g)
 
-    if isinstance(scorer, Ensemble):
-        grasps, _ = scorer.propose(observation, cand, proposals, place)
+    if isinstance(scorer, Ensemble):  # the sampler runs beside the generative experts' maps
+        grasps, _ = scorer.propose(observation, sample, proposals, place)
         return Prediction(grasps, observation.camera, len(grasps), frame)
+    cand = sample()
     if isinstance(scorer, GenerativeExpert):
         maps = scorer.maps(observation)
         cand = GraspBatch.concat([cand, place(scorer.propose(observation, proposals, maps))])

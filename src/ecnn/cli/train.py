@@ -13,7 +13,7 @@ from ecnn.cli.common import add_command
 
 OPTIONAL = (
     "epochs", "seed", "batch_size", "lr", "patience", "val_fraction", "size", "label",
-    "threshold", "objects", "max_scenes", "init", "max_grasps", "loss",
+    "threshold", "objects", "max_scenes", "init", "max_grasps", "loss", "crop_scale",
 )  # fmt: skip
 """Arguments that default to TrainConfig's values when not given."""
 
@@ -138,6 +138,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "input (default 0.4; 0: centred crop)",
     )
     p.add_argument("--max-grasps", type=int, help="GQ-CNN: grasps per scene at most (128)")
+    p.add_argument(
+        "--crop-scale",
+        type=float,
+        help="GQ-CNN: observation pixels per crop pixel, area-averaged (default 1; Dex-Net 2.0's "
+        "32x32 crops of a 96-pixel view: --size 32 --crop-scale 3)",
+    )
     p.add_argument("--loss", help="map (generative default), mse, smooth-l1 or cross-entropy")
     p.add_argument(
         "--threshold", type=float, help="analytic quality threshold (default 0.2, ROBUST_THRESHOLD)"

@@ -254,6 +254,7 @@ def crop(
     crop_size: int | None = None,
     training: bool = False,
     roi: float | None = None,
+    window: tuple[float, float, int] | None = None,
 ) -> Sample:
     """A ``size`` x ``size`` network input: a square crop of ``crop_size`` resized to ``size``.
 
@@ -261,11 +262,12 @@ def crop(
     the image's shorter side. ``centre`` is ``"image"``, ``"mask"``, ``"foreground"`` or (with
     ``training=True`` only) ``"labels"``; the window is shifted inside the image where the
     centre is near a side. ``roi`` (a fraction in (0, 1]) centres the window on the depth
-    foreground and sizes it so the foreground spans that share of it (:func:`foreground_window`).
+    foreground and sizes it so the foreground spans that share of it (:func:`foreground_window`;
+    ``window`` is that window when already known).
     """
     h, w = sample.shape
     if roi is not None:
-        cu, cv, side = foreground_window(sample.depth, roi)
+        cu, cv, side = window if window is not None else foreground_window(sample.depth, roi)
     else:
         side = min(size, h, w) if crop_size is None else crop_size
     if size <= 0 or not 0 < side <= min(h, w):

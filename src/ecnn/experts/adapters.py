@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -25,6 +26,7 @@ from ecnn.data import transforms
 from ecnn.data.images import fill_holes
 from ecnn.data.sample import Sample
 from ecnn.errors import ConfigError, ImageError
+from ecnn.experts import views
 from ecnn.experts.calibration import Platt
 from ecnn.grasp import GraspBatch
 
@@ -174,7 +176,8 @@ class ImageAdapter:
     observation first (``None``: the shorter image side). ``roi`` (a fraction in (0, 1]) instead
     centres the square on the depth foreground and sizes it so the objects span that share of
     the network input, whatever the camera's distance or resolution
-    (:func:`ecnn.data.transforms.foreground_window`). The crop and resize are
+    (:func:`ecnn.data.transforms.foreground_window`, found once per image for all experts:
+    :mod:`ecnn.experts.views`). The crop and resize are
     :func:`ecnn.data.transforms.crop`'s; invalid depth is filled before them and the
     normalisation is computed on the crop. Context per observation: its :class:`ImageTransform`.
     """
@@ -214,7 +217,8 @@ class ImageAdapter:
             depth = fill_invalid_depth(depth, self.invalid_depth, observation.scene_id)
         rgb = observation.rgb if self.inputs != "depth" else np.zeros((h, w, 3), np.uint8)
         bare = Sample(rgb, depth, observation.scene_id)
-        view = transforms.crop(bare, self.size, "image", side, roi=self.roi)
+        window = None if self.roi is None else views.foreground_window(depth, self.roi)
+        view = transforms.crop(bare, self.size, "image", side, roi=self.roi, window=window)
         step = view.meta["transforms"][-1]
         t = ImageTransform(step["left"], step["top"], step["crop_size"], self.size)
         return select_channels(view, self.inputs, self.invalid_depth), t
@@ -249,8 +253,12 @@ class GraspCropAdapter:
     """GQ-CNN input: a depth crop per grasp, axis horizontal, centre at the crop centre.
 
     ``crop`` is the side in crop pixels; ``scale`` observation pixels per crop pixel. Crops are
-    sampled bilinearly (``torch.nn.functional.grid_sample``), repeating edge pixels outside the
-    image. Images are ``(depth - image_mean) / image_std``, the pose input (the grasp's depth)
+    sampled bilinearly (``torch.nn.functional.grid_sample``, all of an image's crops in one
+    call), repeating edge pixels outside the image. With ``antialias`` and a ``scale`` above 1
+    (Dex-Net 2.0's 32x32 crops of a 96-pixel view: ``crop=32, scale=3``) the image is first
+    shrunk by ``scale`` with area averaging, once for all crops, so that a crop pixel is the mean
+    of the observation pixels it covers rather than a point sample between them. Images are
+    ``(depth - image_mean) / image_std``, the pose input (the grasp's depth)
     ``(depth - pose_mean) / pose_std``: the training set's statistics, stored with the weights.
     Context per observation: its number of grasps.
     """
@@ -262,6 +270,7 @@ class GraspCropAdapter:
     pose_mean: float = 0.0
     pose_std: float = 1.0
     invalid_depth: str = "inpaint"
+    antialias: bool = False
 
     def __post_init__(self) -> None:
         if self.image_std <= 0 or self.pose_std <= 0 or self.scale <= 0:
@@ -269,7 +278,10 @@ class GraspCropAdapter:
 
     def settings(self) -> dict[str, Any]:
         """The adapter's settings (they enter the expert's fingerprint)."""
-        return {"type": "grasp-crop", **asdict(self)}
+        fields = asdict(self)
+        if not self.antialias:  # settings made before the option existed keep their fingerprint
+            del fields["antialias"]
+        return {"type": "grasp-crop", **fields}
 
     def sampling_grid(self, grasps: GraspBatch) -> np.ndarray:
         """Observation coordinates ``(N, crop, crop, 2)`` (x, y), float32, of each crop pixel.
@@ -287,7 +299,14 @@ class GraspCropAdapter:
 
     def crops(self, depth: np.ndarray, grasps: GraspBatch) -> torch.Tensor:
         """Normalised crops ``(N, 1, crop, crop)`` of one filled depth image."""
-        out = rotated_crops(depth, self.sampling_grid(grasps))
+        grid = self.sampling_grid(grasps)
+        if self.antialias and self.scale > 1:
+            h, w = depth.shape
+            size = (max(1, round(w / self.scale)), max(1, round(h / self.scale)))
+            depth = cv2.resize(depth, size, interpolation=cv2.INTER_AREA)
+            grid[..., 0] = (grid[..., 0] + 0.5) * (size[0] / w) - 0.5
+            grid[..., 1] = (grid[..., 1] + 0.5) * (size[1] / h) - 0.5
+        out = rotated_crops(depth, grid)
         return (out - self.image_mean) / self.image_std
 
     def __call__(

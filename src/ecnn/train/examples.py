@@ -136,8 +136,10 @@ class CropExamples:
     """GQ-CNN examples: one aligned depth crop, gripper depth and label per grasp, in memory.
 
     Crops are taken once (unnormalised, stored as float16) of at most ``max_grasps`` grasps per
-    scene (a seeded random subset); :attr:`adapter` carries the training set's mean and
-    standard deviation, as the expert applies them. Augmentation turns a crop by 180 degrees
+    scene (a seeded random subset), ``scale`` observation pixels per crop pixel (area-averaged
+    when not 1: :class:`~ecnn.experts.adapters.GraspCropAdapter`'s ``antialias``);
+    :attr:`adapter` carries the training set's mean and standard deviation, as the expert
+    applies them. Augmentation turns a crop by 180 degrees
     or mirrors it across the grasp axis; both leave a parallel-jaw grasp unchanged.
     """
 
@@ -152,8 +154,10 @@ class CropExamples:
         augment_views: bool = True,
         adapter: GraspCropAdapter | None = None,
         max_grasps: int | None = None,
+        scale: float = 1.0,
     ):
-        raw = GraspCropAdapter(crop=crop_size)
+        antialias = scale != 1.0
+        raw = GraspCropAdapter(crop=crop_size, scale=scale, antialias=antialias)
         crops, poses, labels = [], [], []
         for index in indices:
             sample = dataset[index]
@@ -177,6 +181,8 @@ class CropExamples:
         sample_crops = self.crops[:: max(1, len(self.crops) // 4096)].float()
         self.adapter = adapter or GraspCropAdapter(
             crop=crop_size,
+            scale=scale,
+            antialias=antialias,
             image_mean=float(sample_crops.mean()),
             image_std=float(sample_crops.std().clamp_min(1e-6)),
             pose_mean=float(self.poses.mean()),

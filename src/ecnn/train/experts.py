@@ -60,6 +60,7 @@ class TrainConfig:
     threshold: float = ROBUST_THRESHOLD
     roi: float | None = 0.4
     max_grasps: int | None = 128
+    crop_scale: float | None = None
     loss: str | None = None
     objects: str | None = None
     max_scenes: int | None = None
@@ -72,6 +73,8 @@ class TrainConfig:
     def identity(self) -> dict[str, Any]:
         """The settings a checkpoint must have been made with to be resumed."""
         skip = {"epochs", "resume", "device", "command", "patience"}
+        if self.crop_scale is None:  # checkpoints made before the option can still resume
+            skip.add("crop_scale")
         return {k: v for k, v in asdict(self).items() if k not in skip}
 
 
@@ -157,21 +160,33 @@ class Trainer:
             self.adapter = ImageAdapter(self.inputs, self.size, crop, roi=roi).settings()
             return
         stats = ("image_mean", "image_std", "pose_mean", "pose_std")
+        scale = c.crop_scale or self.options.get("scale", 1.0)
         given = (
-            GraspCropAdapter(self.size, **{k: self.options[k] for k in stats})
+            GraspCropAdapter(
+                self.size, scale, antialias=scale != 1.0, **{k: self.options[k] for k in stats}
+            )
             if all(k in self.options for k in stats)
             else None
         )
         label = "analytic" if self.label == "rectangles" else self.label
         common = (c.threshold, self.size, c.seed)
         self.train_set = CropExamples(
-            self.dataset, self.train_idx, label, *common, c.augment, given, c.max_grasps
+            self.dataset, self.train_idx, label, *common, c.augment, given, c.max_grasps, scale
         )
         self.val_set = CropExamples(
-            self.dataset, self.val_idx, label, *common, False, self.train_set.adapter, c.max_grasps
+            self.dataset,
+            self.val_idx,
+            label,
+            *common,
+            False,
+            self.train_set.adapter,
+            c.max_grasps,
+            scale,
         )
         a = self.train_set.adapter
         self.options.update(crop=self.size, **{k: getattr(a, k) for k in stats})
+        if scale != 1.0:
+            self.options.update(scale=a.scale, antialias=a.antialias)
         self.adapter = a.settings()
 
     def _label(self) -> str:
