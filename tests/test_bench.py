@@ -74,7 +74,10 @@ def test_cli_prints_median_and_range_per_candidate_count_and_gate(runs, monkeypa
         "load_average_before": [1.0, 1.0, 1.0],
         "load_average_after": [2.0, 1.0, 1.0],
         "latency": summary(runs),
-        "cache": {k: {"cache_speedup": 10.0} for k in ("constant", "image", "grasp-image")},
+        "cache": {
+            k: {"cache_speedup": 10.0, "cache_over_gate_only": 1.05}
+            for k in ("constant", "image", "grasp-image")
+        },
     }
     seen = {}
 
@@ -91,6 +94,8 @@ def test_cli_prints_median_and_range_per_candidate_count_and_gate(runs, monkeypa
         e = doc["latency"]["10"]["ensemble"][kind]
         lo, hi = e["critical_path_ratio_range"]
         assert f"{kind} {e['critical_path_ratio']:.2f} [{lo:.2f}, {hi:.2f}]" in line
+    overhead = next(x for x in text.splitlines() if "own forward and backward" in x)
+    assert "constant 1.05x, image 1.05x, grasp-image 1.05x" in overhead
 
 
 def test_repeats_must_be_positive(capsys):
@@ -105,4 +110,8 @@ def test_cache_speedup_is_measured_per_gate(experts):
         assert r["epoch_from_cache_ms"] > 0
         assert r["cache_speedup"] == pytest.approx(
             r["epoch_recomputing_experts_ms"] / r["epoch_from_cache_ms"], abs=0.051
+        )
+        assert r["epoch_gate_only_ms"] > 0
+        assert r["cache_over_gate_only"] == pytest.approx(
+            r["epoch_from_cache_ms"] / r["epoch_gate_only_ms"], abs=0.0006
         )

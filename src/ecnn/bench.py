@@ -13,8 +13,9 @@ in machine load touches all of them alike. Its figures:
   over the cores as the ensemble does.
 
 ``run`` repeats the latency run in one process and reports each figure's median and each
-ratio's range over the runs; then one gate-training epoch read from the expert-output cache
-against the same epoch recomputing the experts (``cache_speedup``). Used by
+ratio's range over the runs; then, per gate, one gate-training epoch read from the expert-output
+cache against the same epoch recomputing the experts (``cache_speedup``) and against the gate's
+own passes alone (``cache_over_gate_only``). Used by
 ``benchmarks/ensemble.py`` and ``ecnn bench``.
 """
 
@@ -178,7 +179,10 @@ def _median(docs: list[Any]) -> Any:
 
 def cache_speedup(experts: list[Expert], scenes: int, grasps: int, seed: int = 0) -> dict[str, Any]:
     """Per trainable gate: one training epoch reading the expert opinions from the cache vs.
-    the same epoch recomputing them. The gate's own inputs are prepared once for both."""
+    the same epoch recomputing them (``cache_speedup``), and vs. the same epoch with the
+    opinions already in memory: the gate's own forward and backward passes on the same inputs,
+    no experts, no cache (``cache_over_gate_only``, target <= 1.1). The gate's own inputs are
+    prepared once for all three; the cached and the gate-only epochs are timed in turns."""
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         rng = np.random.default_rng(seed)
@@ -215,6 +219,7 @@ def cache_speedup(experts: list[Expert], scenes: int, grasps: int, seed: int = 0
             "cache_build_s": round(build_s, 3),
         }
         names = [e.name for e in experts]
+        in_memory = from_cache()
         for kind in ("constant", "image", "grasp-image"):
             gate = create_gate(kind, len(experts))
             data = collect(cache, experts, list(range(len(ds))), gate)
@@ -229,12 +234,22 @@ def cache_speedup(experts: list[Expert], scenes: int, grasps: int, seed: int = 0
                 data.q = opinions().astype(np.float64)
                 fit_gate(create_gate(kind, len(experts)), data, data, cfg)
 
-            cached = timing_ms(lambda epoch=epoch: epoch(from_cache), 2)
+            threads = torch.get_num_threads()
+            turns = interleaved_ms(
+                {
+                    "cache": (threads, lambda epoch=epoch: epoch(from_cache)),
+                    "gate": (threads, lambda epoch=epoch: epoch(lambda: in_memory)),
+                },
+                5,
+            )
+            cached, own = turns["cache"], turns["gate"]
             again = timing_ms(lambda epoch=epoch: epoch(recomputed), 2)
             out[kind] = {
                 "epoch_from_cache_ms": cached["median"],
                 "epoch_recomputing_experts_ms": again["median"],
                 "cache_speedup": round(again["median"] / cached["median"], 1),
+                "epoch_gate_only_ms": own["median"],
+                "cache_over_gate_only": round(cached["median"] / own["median"], 3),
             }
     return out
 
@@ -280,6 +295,7 @@ def run(
             "critical_path_ratio_cpu": 1.1,
             "ensemble_over_slowest_gpu": 1.1,
             "cache_speedup": 50,
+            "cache_over_gate_only": 1.1,
         },
     }
     result["wall_s"] = round(time.perf_counter() - t0, 1)

@@ -30,6 +30,11 @@ def _bench(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         f"{k} {doc['cache'][k]['cache_speedup']:.1f}x" for k in ("constant", "image", "grasp-image")
     )
     lines.append(f"cache speed-up of a gate-training epoch: {speedups}")
+    overhead = ", ".join(
+        f"{k} {doc['cache'][k]['cache_over_gate_only']:.2f}x"
+        for k in ("constant", "image", "grasp-image")
+    )
+    lines.append(f"cached epoch / the gate's own forward and backward (target <= 1.1): {overhead}")
     return doc, "\n".join(lines)
 
 

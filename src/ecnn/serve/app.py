@@ -1,8 +1,10 @@
 """The grasp service as an ASGI app (FastAPI). One scorer is loaded at start and shared.
 
 Requests are served concurrently: uploads are read on the event loop, decoding, undistortion and
-the JSON document are built in worker threads, and scoring takes a lock, because an ensemble
-call sets torch's (process-wide) thread count and already spreads its experts over the cores.
+the JSON document are built in worker threads. An ensemble's calls share its pool of expert
+workers, so frames are pipelined: one request's units (maps, candidate chunks, gate) run while
+another's are decoded, sampled or queued. A single expert's scoring takes a lock instead, because
+it sets torch's (process-wide) thread count.
 Bad input gets a 4xx whose ``error`` is the message ``ecnn predict`` prints for it.
 """
 
@@ -98,7 +100,7 @@ def create_app(scorer: Ensemble | Expert, settings: ServeSettings | None = None)
     """The service around an already loaded ensemble or expert."""
     s = settings or ServeSettings()
     combiner = scorer.kind if isinstance(scorer, Ensemble) else f"expert:{scorer.name}"
-    scoring = threading.Lock()
+    scoring = contextlib.nullcontext() if isinstance(scorer, Ensemble) else threading.Lock()
     counts = {"requests": 0, "errors": 0}
     started = time.monotonic()
 
