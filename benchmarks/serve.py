@@ -37,6 +37,7 @@ def _start(args: argparse.Namespace, port: int) -> subprocess.Popen:
     cmd = [sys.executable, "-c", "from ecnn.cli import main; raise SystemExit(main())", "serve"]
     cmd += ["--port", str(port), "--candidates", str(args.candidates), "--seed", "0"]
     cmd += ["--expert", args.expert] if args.expert else []
+    cmd += ["--ensemble", args.ensemble] if args.ensemble else []
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     return subprocess.Popen(cmd, env=env)
 
@@ -57,20 +58,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--example", default=str(ROOT / "examples/robot"))
     parser.add_argument("--expert", help="one expert instead of the bundled ensemble")
+    parser.add_argument("--ensemble", help="an ensemble file instead of the bundled one")
     parser.add_argument("--candidates", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--port", type=int, default=0, help="loopback port (default: a free one)")
     args = parser.parse_args()
     ex = Path(args.example)
     files = [ex / "rgb.png", ex / "depth.png", ex / "camera_info.yaml", ex / "handeye.yaml"]
 
-    scorer = load_scorer(expert=args.expert)
+    scorer = load_scorer(args.ensemble, args.expert)
 
     def in_process() -> dict:
         camera, extrinsics = read_camera(files[2]), read_extrinsics(files[3])
         obs = load_observation(files[0], files[1], camera, extrinsics)
         return predict(obs, scorer, args.candidates, 5, 0).to_dict(5)
 
-    port = _free_port()
+    port = args.port or _free_port()
     proc = _start(args, port)
     client = GraspClient(f"http://127.0.0.1:{port}", timeout_s=300)
     try:
@@ -99,7 +102,8 @@ def main() -> None:
         json.dumps(
             {
                 "image": str(files[0]),
-                "scorer": args.expert or "bundled grasp-image ensemble",
+                "scorer": args.expert or args.ensemble or "bundled grasp-image ensemble",
+                "load_average": os.getloadavg(),
                 "candidates": args.candidates,
                 "repeats": args.repeats,
                 "cores": len(os.sched_getaffinity(0)),
