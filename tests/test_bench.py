@@ -105,6 +105,7 @@ def test_repeats_must_be_positive(capsys):
 
 def test_cache_speedup_is_measured_per_gate(experts):
     out = cache_speedup(experts, scenes=2, grasps=4)
+    assert out["cache_read_ms"] > 0
     for kind in ("constant", "image", "grasp-image"):
         r = out[kind]
         assert r["epoch_from_cache_ms"] > 0

@@ -181,8 +181,9 @@ def cache_speedup(experts: list[Expert], scenes: int, grasps: int, seed: int = 0
     """Per trainable gate: one training epoch reading the expert opinions from the cache vs.
     the same epoch recomputing them (``cache_speedup``), and vs. the same epoch with the
     opinions already in memory: the gate's own forward and backward passes on the same inputs,
-    no experts, no cache (``cache_over_gate_only``, target <= 1.1). The gate's own inputs are
-    prepared once for all three; the cached and the gate-only epochs are timed in turns."""
+    no experts, no cache (``cache_over_gate_only``, target <= 1.1; ``cache_read_ms`` is the
+    difference itself: reading all opinions from the cache, timed alone). The gate's own inputs
+    are prepared once for all three; the cached and the gate-only epochs are timed in turns."""
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         rng = np.random.default_rng(seed)
@@ -220,6 +221,7 @@ def cache_speedup(experts: list[Expert], scenes: int, grasps: int, seed: int = 0
         }
         names = [e.name for e in experts]
         in_memory = from_cache()
+        out["cache_read_ms"] = timing_ms(from_cache, 5)["median"]
         for kind in ("constant", "image", "grasp-image"):
             gate = create_gate(kind, len(experts))
             data = collect(cache, experts, list(range(len(ds))), gate)

@@ -27,9 +27,10 @@ import torch
 
 from ecnn.data.sample import Sample
 from ecnn.errors import ConfigError, FormatError, WeightsError
-from ecnn.experts.adapters import fill_invalid_depth
+from ecnn.experts.adapters import fill_invalid_depth, select_channels
 from ecnn.experts.base import Expert, GenerativeExpert
 from ecnn.experts.registry import WEIGHTS_DIR, bundled_weights, create, load_state
+from ecnn.experts.views import Memo
 from ecnn.fileio import atomic_path, read_json, write_json
 from ecnn.gating import Gate, combine
 from ecnn.gating import create as create_gate
@@ -127,11 +128,17 @@ class Ensemble:
             [(i, None) for i in whole] + [(i, p) for i in split for p in chunks]
         )
 
-    def _weights(self, observation: Sample, grasps: GraspBatch) -> torch.Tensor:
-        """The gate's weights ``(N, n)`` (float64) for the grasps."""
+    def _weights(
+        self, observation: Sample, grasps: GraspBatch, channels: Memo | None = None
+    ) -> torch.Tensor:
+        """The gate's weights ``(N, n)`` (float64) for the grasps; ``channels`` shares the
+        observation's normalised RGB-D channels between the calls of one :meth:`_run`."""
+        x = None
+        if channels is not None and self.gate_input != "none":
+            x = channels.get("rgbd", lambda: select_channels(observation, "rgbd"))
         self.gate.eval()
         with torch.inference_mode():
-            return self.gate(gate_input(self.gate, observation, grasps), len(grasps)).double()
+            return self.gate(gate_input(self.gate, observation, grasps, x), len(grasps)).double()
 
     def _shared(self, observation: Sample) -> Sample:
         """The observation with its depth holes inpainted once for every member that reads
@@ -163,6 +170,7 @@ class Ensemble:
         obs = self._shared(observation)
         n = len(self.experts)
         lazy = callable(candidates)
+        channels = Memo(1)  # the gate's image channels, made once for all its chunks
         generative = [i for i, e in enumerate(self.experts) if isinstance(e, GenerativeExpert)]
 
         def maps_of(job: Unit) -> Any:
@@ -177,12 +185,12 @@ class Ensemble:
             i, part = job
             grasps = cands if part is None else cands[part]
             if i == n:
-                return self._weights(obs, grasps)
+                return self._weights(obs, grasps, channels)
             return self.experts[i].score(obs, grasps)
 
         def second(i: int) -> Any:
             if i == n:
-                return self._weights(obs, proposals)
+                return self._weights(obs, proposals, channels)
             e, m = self.experts[i], maps[i]
             return e.read_out(m, proposals) if m is not None else e.score(obs, proposals)
 
