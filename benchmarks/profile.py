@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from ecnn.camera_files import read_camera, read_extrinsics
+from ecnn.data import transforms
 from ecnn.data.images import read_depth, read_rgb
 from ecnn.data.sample import Sample
 from ecnn.experts.adapters import fill_invalid_depth
@@ -38,15 +39,20 @@ from ecnn.predict import load_observation, load_scorer, predict
 from ecnn.sim.sampler import place_grasps, sample_grasps
 
 ROOT = Path(__file__).resolve().parents[1]
+ROI = 0.4
+"""The bundled generative experts' ``roi``: their adapters share this window (the adapter stages
+below are timed with it already found, as in an ensemble call after the first expert)."""
 
 
-def stages(example: Path, candidates: int) -> dict[str, Callable[[], object]]:
+def stages(
+    example: Path, candidates: int, ensemble_file: str | None = None
+) -> dict[str, Callable[[], object]]:
     """Every stage of one ``predict`` as a function of no arguments, in pipeline order, each
     on the previous stages' outputs (computed here once)."""
     files = {k: example / f for k, f in (("rgb", "rgb.png"), ("depth", "depth.png"))}
     camera = read_camera(example / "camera_info.yaml")
     extrinsics = read_extrinsics(example / "handeye.yaml")
-    ensemble = load_scorer()
+    ensemble = load_scorer(ensemble_file)
     rgb, depth = read_rgb(files["rgb"]), read_depth(files["depth"])
     info = camera.fit(*depth.shape).with_extrinsics(extrinsics)
     depth_u = info.undistort(rgb, depth)[1]
@@ -58,6 +64,9 @@ def stages(example: Path, candidates: int) -> dict[str, Callable[[], object]]:
         "decode": lambda: (read_rgb(files["rgb"]), read_depth(files["depth"])),
         "undistort": lambda: info.undistort(rgb, depth),
         "hole filling": lambda: fill_invalid_depth(depth_u),
+        "foreground window (once, for all generative experts)": lambda: (
+            transforms.foreground_window(obs.depth, ROI)
+        ),
         "candidate sampling": lambda: sample_grasps(
             obs.depth, cam, candidates, np.random.default_rng(0), obs.mask
         ),
@@ -102,9 +111,11 @@ def _score_proposals(ensemble: Any, obs: Sample, grasps: GraspBatch) -> list[Any
     return [*scores, _gate(ensemble.gate, gate_input(ensemble.gate, obs, grasps), len(grasps))]
 
 
-def end_to_end(example: Path, candidates: int) -> Callable[[], object]:
+def end_to_end(
+    example: Path, candidates: int, ensemble_file: str | None = None
+) -> Callable[[], object]:
     """The whole in-process ``predict``: files to JSON, as ``ecnn predict`` runs it."""
-    scorer = load_scorer()
+    scorer = load_scorer(ensemble_file)
 
     def run() -> str:
         camera = read_camera(example / "camera_info.yaml")
@@ -167,6 +178,7 @@ def markdown(doc: dict[str, Any]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--example", default=str(ROOT / "examples/robot"))
+    parser.add_argument("--ensemble", help="ensemble file (default: the bundled grasp-image)")
     parser.add_argument("--candidates", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--markdown", action="store_true", help="print the README table too")
@@ -174,10 +186,13 @@ def main() -> None:
     example = Path(args.example)
     cores = len(os.sched_getaffinity(0))
     load_before = os.getloadavg()
-    parts = timed(stages(example, args.candidates), args.repeats, 1)
-    whole = timed({"predict": end_to_end(example, args.candidates)}, args.repeats, cores)
+    parts = timed(stages(example, args.candidates, args.ensemble), args.repeats, 1)
+    whole = timed(
+        {"predict": end_to_end(example, args.candidates, args.ensemble)}, args.repeats, cores
+    )
     doc = {
         "example": str(example),
+        "ensemble": args.ensemble or "bundled grasp-image",
         "candidates": args.candidates,
         "repeats": args.repeats,
         "cores": cores,

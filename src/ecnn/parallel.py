@@ -20,7 +20,10 @@ import torch
 CHUNK = 16
 """Candidates are split into chunks of a multiple of this many (the experts' forward batch)."""
 CHUNKS_PER_WORKER = 8
-"""A splittable member's candidates are cut into about this many chunks per worker."""
+"""A splittable member's candidates are cut into about this many chunks per worker..."""
+MIN_CHUNK = 64
+"""...of at least this many candidates: each chunk costs its member a set-up (crop sampling
+grid, hole check, network call) that at 16 candidates was a third of GQ-CNN's time."""
 
 Unit = tuple[int, slice | None]
 
@@ -40,6 +43,7 @@ class UnitPool:
     def chunks(self, n: int) -> list[slice]:
         """Consecutive slices covering ``n`` candidates (one empty slice for none)."""
         size = CHUNK * max(1, math.ceil(n / (CHUNKS_PER_WORKER * self.workers * CHUNK)))
+        size = max(size, MIN_CHUNK)
         return [slice(lo, min(lo + size, n)) for lo in range(0, n, size)] or [slice(0, 0)]
 
     def expected(self, unit: Unit) -> float:

@@ -238,14 +238,14 @@ def rotated_crops(image: np.ndarray, grid: np.ndarray) -> torch.Tensor:
     img = img[None] if img.ndim == 2 else img
     channels, height, width = img.shape
     g = torch.as_tensor(grid, dtype=torch.float32)
-    n, h, w = g.shape[:3]
     norm = torch.empty_like(g)
     norm[..., 0] = (2 * g[..., 0] + 1) / width - 1  # align_corners=False convention
     norm[..., 1] = (2 * g[..., 1] + 1) / height - 1
-    out = F.grid_sample(
-        img[None], norm.reshape(1, n * h, w, 2), "bilinear", "border", align_corners=False
-    )
-    return out.reshape(channels, n, h, w).transpose(0, 1).contiguous()
+    if len(g) == 0:
+        return torch.zeros((0, channels, *g.shape[1:3]))
+    # one call for all crops, the image a stride-0 batch: the output is already (N, C, h, w)
+    batch = img[None].expand(len(g), channels, height, width)
+    return F.grid_sample(batch, norm, "bilinear", "border", align_corners=False)
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,8 @@ def _trunk(width: int) -> nn.Sequential:
 
 
 class _CNNGate(Gate):
-    """A CNN trunk and a linear head; the head starts at zero, so training starts at averaging."""
+    """A CNN trunk and a linear head; the head starts at zero, so training starts at averaging.
+    Weights and activations are kept channels-last (as the experts' are)."""
 
     def __init__(
         self,
@@ -48,6 +49,7 @@ class _CNNGate(Gate):
         self.head = nn.Sequential(nn.Dropout(dropout), nn.Linear(2 * width, n_experts))
         nn.init.zeros_(self.head[1].weight)
         nn.init.zeros_(self.head[1].bias)
+        self.to(memory_format=torch.channels_last)  # about 2x faster on CPU (same to rounding)
 
     def config(self) -> dict[str, Any]:
         return {**super().config(), "size": self.size, "width": self.width, "dropout": self.dropout}
@@ -66,6 +68,7 @@ class ImageGate(_CNNGate):
     def logits(self, x: torch.Tensor | None, n: int) -> torch.Tensor:
         if x is None or x.ndim != 4 or x.shape[0] not in (1, n):
             raise ValueError(f"ImageGate needs a (1, 4, size, size) or ({n}, 4, size, size) image")
+        x = x.contiguous(memory_format=torch.channels_last)
         return self.head(self.trunk(x)).expand(n, -1)
 
 
@@ -83,4 +86,4 @@ class GraspImageGate(_CNNGate):
     def logits(self, x: torch.Tensor | None, n: int) -> torch.Tensor:
         if x is None or x.ndim != 4 or x.shape[0] != n:
             raise ValueError(f"GraspImageGate needs ({n}, 4, size, size) crops")
-        return self.head(self.trunk(x))
+        return self.head(self.trunk(x.contiguous(memory_format=torch.channels_last)))
