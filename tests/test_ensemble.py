@@ -4,6 +4,7 @@ concurrent callers), one forward pass per image, save/load."""
 from __future__ import annotations
 
 import dataclasses
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -66,6 +67,25 @@ def test_generative_expert_runs_once_per_image(experts, scene):
     assert len(scene.grasps) <= len(grasps) <= len(scene.grasps) + 3
     assert np.all(np.diff(ranked.quality) <= 1e-12)
     assert np.allclose(grasps.quality, ranked.quality)
+
+
+def test_a_sampler_function_runs_in_the_pool_with_the_same_result(experts, scene):
+    gate = create_gate("grasp-image", 2)
+    torch.nn.init.normal_(gate.head[1].weight)
+    ens = Ensemble(experts, gate, workers=2)
+    where = []
+
+    def sample():
+        where.append(threading.current_thread().name)
+        return scene.grasps
+
+    given, given_score = ens.propose(scene, scene.grasps, k=3)
+    lazy, lazy_score = ens.propose(scene, sample, k=3)
+    ens.close()
+    assert len(where) == 1 and where[0].startswith("ecnn-expert")  # beside the maps
+    assert np.array_equal(given.data, lazy.data)
+    assert np.array_equal(given_score.experts, lazy_score.experts)
+    assert np.array_equal(given_score.weights, lazy_score.weights)
 
 
 def test_combine_from_given_qualities_and_stacking(experts, scene):

@@ -131,6 +131,30 @@ def test_grasp_crop_normalisation_uses_stored_statistics():
         GraspCropAdapter(image_std=0.0)
 
 
+def test_antialiased_crops_average_the_pixels_they_cover():
+    h = w = 300
+    v, u = np.mgrid[0:h, 0:w]
+    stripes = np.where(u % 3 == 0, 0.9, 0.6).astype(np.float32)  # 3-pixel period along u
+    s = Sample(np.zeros((h, w, 3), np.uint8), stripes)
+    g = GraspBatch.create(np.array([150.5]), np.array([150.0]), 0.55, 20.0, np.array([0.0]))
+    point = GraspCropAdapter(crop=32, scale=3.0)([s], [g]).tensors[0][0, 0].numpy()
+    area = GraspCropAdapter(crop=32, scale=3.0, antialias=True)([s], [g]).tensors[0][0, 0]
+    np.testing.assert_allclose(point, 0.6, atol=1e-5)  # point samples all miss the stripes
+    np.testing.assert_allclose(area.numpy(), 0.7, atol=1e-5)  # each crop pixel: 3 columns' mean
+    ramp = Sample(s.rgb, (0.5 + 0.001 * u + 0.002 * v).astype(np.float32))
+    smooth = GraspCropAdapter(crop=32, scale=3.0, antialias=True)([ramp], [g]).tensors[0]
+    centre = smooth[0, 0, 15:17, 15:17].mean()
+    np.testing.assert_allclose(centre, 0.5 + 0.001 * 150.5 + 0.002 * 150, atol=1e-4)
+    # adapters without the option keep their settings, so their experts their fingerprints
+    assert "antialias" not in GraspCropAdapter(crop=96).settings()
+    assert GraspCropAdapter(32, 3.0, antialias=True).settings()["antialias"] is True
+
+
+def test_rotated_crops_of_no_grasps_are_empty():
+    out = rotated_crops(np.zeros((4, 20, 30), np.float32), np.zeros((0, 8, 8, 2), np.float32))
+    assert out.shape == (0, 4, 8, 8)
+
+
 def blob_maps(size: int = 100, angle: float = 0.3, width_px: float = 30.0) -> GraspMaps:
     y, x = np.mgrid[0:size, 0:size]
     q = np.exp(-((x - 60) ** 2 + (y - 40) ** 2) / (2 * 8.0**2)).astype(np.float32)

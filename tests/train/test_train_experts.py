@@ -198,6 +198,19 @@ def test_gqcnn_learns_analytic_labels_then_fine_tunes(tiny: Path, tmp_path: Path
     assert q.shape == (len(scene.grasps),) and ((q >= 0) & (q <= 1)).all()
 
 
+def test_gqcnn_trains_on_area_averaged_small_crops(tiny: Path, tmp_path: Path, capsys):
+    out = tmp_path / "gq32.safetensors"
+    args = ["gqcnn", "--data", str(tiny), "--out", str(out), "--size", "32", "--crop-scale", "3"]
+    assert train(*args, "--batch-size", "32", "--epochs", "1", "--json") == 0
+    card = card_of(capsys)
+    assert card["options"]["scale"] == 3.0 and card["options"]["antialias"] is True
+    expert = create("gqcnn", weights=out)
+    assert expert.input_adapter.settings()["antialias"] is True
+    assert expert.input_adapter.crop == 32 and expert.input_adapter.scale == 3.0
+    scene = make_scene(size=64)
+    assert expert.score(scene, scene.grasps).shape == (len(scene.grasps),)
+
+
 def test_grconvnet_starts_from_imported_weights(tmp_path, shared_data, capsys):
     imported = tmp_path / "cornell.safetensors"
     src = shared_data / "weights/grconvnet3-cornell-rgbd-ch16/epoch_20_iou_0.97"
