@@ -37,7 +37,7 @@ from ecnn.evaluate.metrics import accuracy, roc_auc
 from ecnn.experts import Expert, create
 from ecnn.grasp import GraspBatch, angle_difference
 from ecnn.predict import load_observation, predict
-from ecnn.sim.analytic import analytic_quality
+from ecnn.sim.analytic import ROBUST_THRESHOLD, analytic_quality
 from ecnn.sim.sampler import sample_grasps
 from ecnn.train.examples import grasp_labels
 from ecnn.train.scenes import select_scenes
@@ -55,7 +55,7 @@ def accuracy_on(experts: dict[str, Expert], data: str, seed: int, max_grasps: in
     labels: dict[str, list[np.ndarray]] = {"analytic": [], "physics": []}
     for i in val_idx:
         sample = dataset[i]
-        dense, y = grasp_labels(sample, "analytic")
+        dense, y = grasp_labels(sample, "analytic", ROBUST_THRESHOLD)
         keep = np.sort(np.random.default_rng([seed, i]).permutation(len(dense))[:max_grasps])
         trials, outcome = sample.labelled_grasps()
         for domain, grasps, truth in (
@@ -161,8 +161,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0, help="the training split's seed")
     args = parser.parse_args()
-    experts = {"gqcnn-96": create("gqcnn"), "gqcnn-32": create("gqcnn", weights=args.new)}
     old = Ensemble.load(bundled("grasp-image"))
+    bundled_gqcnn = next(e for e in old.experts if e.name == "gqcnn")
+    experts = {"gqcnn-96": bundled_gqcnn, "gqcnn-32": create("gqcnn", weights=args.new)}
     swapped = [experts["gqcnn-32"] if e.name == "gqcnn" else e for e in old.experts]
     teams = {"gqcnn-96": old, "gqcnn-32": Ensemble(swapped, old.gate, old.calibration)}
     doc = {
