@@ -32,8 +32,7 @@ def _trunk(width: int) -> nn.Sequential:
 
 
 class _CNNGate(Gate):
-    """A CNN trunk and a linear head; the head starts at zero, so training starts at averaging.
-    Weights and activations are kept channels-last (as the experts' are)."""
+    """A CNN trunk and a linear head; the head starts at zero, so training starts at averaging."""
 
     def __init__(
         self,
@@ -49,7 +48,6 @@ class _CNNGate(Gate):
         self.head = nn.Sequential(nn.Dropout(dropout), nn.Linear(2 * width, n_experts))
         nn.init.zeros_(self.head[1].weight)
         nn.init.zeros_(self.head[1].bias)
-        self.to(memory_format=torch.channels_last)  # about 2x faster on CPU (same to rounding)
 
     def config(self) -> dict[str, Any]:
         return {**super().config(), "size": self.size, "width": self.width, "dropout": self.dropout}
@@ -68,7 +66,6 @@ class ImageGate(_CNNGate):
     def logits(self, x: torch.Tensor | None, n: int) -> torch.Tensor:
         if x is None or x.ndim != 4 or x.shape[0] not in (1, n):
             raise ValueError(f"ImageGate needs a (1, 4, size, size) or ({n}, 4, size, size) image")
-        x = x.contiguous(memory_format=torch.channels_last)
         return self.head(self.trunk(x)).expand(n, -1)
 
 
@@ -86,4 +83,4 @@ class GraspImageGate(_CNNGate):
     def logits(self, x: torch.Tensor | None, n: int) -> torch.Tensor:
         if x is None or x.ndim != 4 or x.shape[0] != n:
             raise ValueError(f"GraspImageGate needs ({n}, 4, size, size) crops")
-        return self.head(self.trunk(x.contiguous(memory_format=torch.channels_last)))
+        return self.head(self.trunk(x))
