@@ -12,7 +12,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import torch
@@ -20,7 +20,10 @@ import torch
 CHUNK = 16
 """Candidates are split into chunks of a multiple of this many (the experts' forward batch)."""
 CHUNKS_PER_WORKER = 8
-"""A splittable member's candidates are cut into about this many chunks per worker."""
+"""A splittable member's candidates are cut into about this many chunks per worker..."""
+MIN_CHUNK = 64
+"""...of at least this many candidates: each chunk costs its member a set-up (crop sampling
+grid, hole check, network call) that at 16 candidates was a third of GQ-CNN's time."""
 
 Unit = tuple[int, slice | None]
 
@@ -40,6 +43,7 @@ class UnitPool:
     def chunks(self, n: int) -> list[slice]:
         """Consecutive slices covering ``n`` candidates (one empty slice for none)."""
         size = CHUNK * max(1, math.ceil(n / (CHUNKS_PER_WORKER * self.workers * CHUNK)))
+        size = max(size, MIN_CHUNK)
         return [slice(lo, min(lo + size, n)) for lo in range(0, n, size)] or [slice(0, 0)]
 
     def expected(self, unit: Unit) -> float:
@@ -54,15 +58,23 @@ class UnitPool:
 
     def run(self, fn: Callable[[Unit], Any], units: Sequence[Unit]) -> list[Any]:
         """``fn(unit)`` for each unit, in that order, concurrently; durations are learned."""
-        return self.map(lambda unit: self._timed(fn, unit), units)
+        return [f.result() for f in self.submit(fn, units)]
+
+    def submit(self, fn: Callable[[Unit], Any], units: Sequence[Unit]) -> list[Future]:
+        """Start ``fn(unit)`` for each unit, queued in that order behind the work already
+        queued; the futures of their results. Durations are learned."""
+        pool = self._started()
+        return [pool.submit(self._timed, fn, unit) for unit in units]
 
     def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
         """``fn(item)`` for each item, concurrently; results in the items' order."""
+        return list(self._started().map(fn, items))
+
+    def _started(self) -> ThreadPoolExecutor:
         with self._lock:
             if self._pool is None:
                 self._pool = _start_pool(self.workers, self.threads)
-            pool = self._pool
-        return list(pool.map(fn, items))
+            return self._pool
 
     def close(self) -> None:
         """Stop the threads (a later call starts new ones)."""

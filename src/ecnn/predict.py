@@ -148,23 +148,26 @@ def predict(
     camera = observation.camera or default_camera(observation.shape)
     frame = observation.meta.get("frame", "world")
     rng = np.random.default_rng(seed)
-    cand, _ = sample_with_rgb(
-        observation.depth,
-        observation.rgb,
-        camera,
-        candidates,
-        rng,
-        observation.mask,
-        rgb_edges=rgb_candidates,
-        focus=observation.meta.get("holes"),
-    )
+
+    def sample() -> GraspBatch:
+        return sample_with_rgb(
+            observation.depth,
+            observation.rgb,
+            camera,
+            candidates,
+            rng,
+            observation.mask,
+            rgb_edges=rgb_candidates,
+            focus=observation.meta.get("holes"),
+        )[0]
 
     def place(g: GraspBatch) -> GraspBatch:
         return place_grasps(observation.depth, camera, g)
 
-    if isinstance(scorer, Ensemble):
-        grasps, scores = scorer.propose(observation, cand, proposals, place)
+    if isinstance(scorer, Ensemble):  # the sampler runs beside the generative experts' maps
+        grasps, scores = scorer.propose(observation, sample, proposals, place)
         return Prediction(grasps, observation.camera, len(grasps), frame, scores)
+    cand = sample()
     if isinstance(scorer, GenerativeExpert):
         maps = scorer.maps(observation)
         cand = GraspBatch.concat([cand, place(scorer.propose(observation, proposals, maps))])
