@@ -30,10 +30,10 @@ def history(name: str, tag: str) -> tuple[list[dict[str, Any]], str]:
     """An expert's per-epoch validation records and where they came from (card or checkpoint)."""
     card = WEIGHTS_DIR / f"{name}-{tag}.json"
     ckpt = card.with_suffix(".ckpt")
-    if ckpt.is_file():
-        return load_checkpoint(ckpt)[2]["history"], "checkpoint (training)"
     if card.is_file():
         return read_json(card).get("history", []), "model card"
+    if ckpt.is_file():
+        return load_checkpoint(ckpt)[2]["history"], "checkpoint: still training"
     return [], "missing"
 
 
@@ -55,7 +55,7 @@ def main() -> None:
         doc[name] = {"origin": origin, "auc": auc, "angle_error_deg": [
             r.get("angle_error_deg") for r in records]}  # fmt: skip
         if auc:
-            ax.plot(range(1, len(auc) + 1), auc, marker="o", label=f"{name} ({origin})")
+            ax.plot(range(1, len(auc) + 1), auc, marker="o", label=name if origin == "model card" else f"{name} ({origin})")
     ax.set_xlabel("epoch")
     ax.set_ylabel("validation AUC (read-out)")
     ax.set_title(f"bundled experts {args.tag}: validation AUC per epoch")

@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from ecnn.experts.registry import DEFAULT_WEIGHTS as TAG
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
 JACQUARD_OBJECT = "1a1ec1cfe633adcdebbf11b1629fc16a"
@@ -133,16 +135,16 @@ def _grconvnet(folder: Path, target: str) -> None:
 def _bundled(folder: Path, target: str) -> None:
     from ecnn import experts
 
-    experts.create("ggcnn", weights=folder / "ggcnn-sim-v2.safetensors")
+    experts.create("ggcnn", weights=folder / f"ggcnn-{TAG}.safetensors")
 
 
 def _safetensors(folder: Path, target: str) -> None:
     # the card records the mutated file's sha256, so the safetensors parser itself is exercised
     from ecnn.fileio import write_json
 
-    card = json.loads((folder / "ggcnn-sim-v2.json").read_text())
+    card = json.loads((folder / f"ggcnn-{TAG}.json").read_text())
     card["sha256"] = hashlib.sha256((folder / target).read_bytes()).hexdigest()
-    write_json(folder / "ggcnn-sim-v2.json", card)
+    write_json(folder / f"ggcnn-{TAG}.json", card)
     _bundled(folder, target)
 
 
@@ -175,12 +177,12 @@ FORMATS = (
     Format(
         "safetensors",
         "weights",
-        ("ggcnn-sim-v2.safetensors",),
+        (f"ggcnn-{TAG}.safetensors",),
         (),
         _safetensors,
-        ("ggcnn-sim-v2.json",),
+        (f"ggcnn-{TAG}.json",),
     ),
-    Format("model-card", "weights", ("ggcnn-sim-v2.json",), (), _bundled),
+    Format("model-card", "weights", (f"ggcnn-{TAG}.json",), (), _bundled),
     Format("scene-npz", "scenes", ("scenes/s0.npz",), ("scenes/s1.npz",), _scenes),
     Format("scene-manifest", "scenes", ("manifest.json",), (), _scenes),
 )
@@ -219,7 +221,7 @@ def build_fixtures(work: Path) -> None:
     (jacquard / (VIEW + "grasps.txt")).write_text(JACQUARD_GRASPS)
     shutil.copy(SHARED / PUBLISHED, work / "grconvnet" / Path(PUBLISHED).name)
     for suffix in (".safetensors", ".json"):
-        shutil.copy(WEIGHTS_DIR / f"ggcnn-sim-v2{suffix}", work / "weights")
+        shutil.copy(WEIGHTS_DIR / f"ggcnn-{TAG}{suffix}", work / "weights")
     with SceneWriter(work / "scenes", meta={"fuzz": True}, expected=["s0", "s1"]) as writer:
         for k in range(2):
             writer.write(make_scene(f"s{k}", k))

@@ -49,7 +49,7 @@ lane_depth() {  # each lane makes its data just before it trains on it
   generate ggcnn-source random:0-199 12 --sensor clean
   train ggcnn --bins 16 --epochs 40 --patience 5
   generate gqcnn-source random:400-599 11 --sensor clean
-  train gqcnn --epochs 5 --patience 3 --batch-size 64
+  train gqcnn --epochs 5 --patience 3 --batch-size 64 --size 32 --crop-scale 3
 }
 
 lane_rgb() {
@@ -59,7 +59,7 @@ lane_rgb() {
   [ -f runs/grconvnet-cornell.safetensors ] || "$BIN/ecnn" weights import grconvnet \
     ../shared/data/weights/grconvnet3-cornell-rgbd-ch16/epoch_20_iou_0.97 \
     --out runs/grconvnet-cornell.safetensors
-  train grconvnet --bins 16 --init runs/grconvnet-cornell.safetensors --epochs 20 --patience 4 \
+  train grconvnet --bins 16 --init runs/grconvnet-cornell.safetensors --epochs 14 --patience 4 \
     --lr 5e-4
 }
 

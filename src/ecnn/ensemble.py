@@ -29,7 +29,13 @@ from ecnn.data.sample import Sample
 from ecnn.errors import ConfigError, FormatError, WeightsError
 from ecnn.experts.adapters import fill_invalid_depth, select_channels
 from ecnn.experts.base import Expert, GenerativeExpert
-from ecnn.experts.registry import WEIGHTS_DIR, bundled_weights, create, load_state
+from ecnn.experts.registry import (
+    DEFAULT_WEIGHTS,
+    WEIGHTS_DIR,
+    bundled_weights,
+    create,
+    load_state,
+)
 from ecnn.experts.views import Memo
 from ecnn.fileio import atomic_path, read_json, write_json
 from ecnn.gating import Gate, combine
@@ -364,7 +370,7 @@ def load_ensembles(paths: Sequence[str | Path]) -> list[Ensemble]:
 
 FORMAT = "ecnn-ensemble"
 VERSION = 1
-BUNDLED = WEIGHTS_DIR / "ensemble-sim-v2"
+BUNDLED = WEIGHTS_DIR / f"ensemble-{DEFAULT_WEIGHTS}"
 """The bundled ensemble: one file per combiner, gates trained by a full ``ecnn demo`` run."""
 
 

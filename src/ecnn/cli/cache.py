@@ -72,8 +72,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--experts", default=DEFAULT_EXPERTS, help="comma-separated expert names")
     p.add_argument(
         "--weights",
-        default="sim-v2",
-        help="weights tag (or 'random' for random init) of every expert (sim-v2)",
+        default="sim-v3",
+        help="weights tag (or 'random' for random init) of every expert (sim-v3)",
     )
     p.add_argument(
         "--ray",

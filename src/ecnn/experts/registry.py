@@ -34,7 +34,7 @@ from ecnn.experts.weights import Weights
 from ecnn.fileio import atomic_path, write_json
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
-DEFAULT_WEIGHTS = "sim-v2"
+DEFAULT_WEIGHTS = "sim-v3"
 """The tag of the bundled weights the command line uses unless told otherwise."""
 INIT_SEED = 0
 """Seed of the random initialisation used by ``create(name, weights=None)``."""

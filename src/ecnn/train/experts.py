@@ -132,6 +132,8 @@ class Trainer:
         }
         self.options.pop("calibration", None)  # a new calibration is fitted for the new weights
         self.generative = self.spec.loss != "cross-entropy"
+        if config.size is None and not self.generative and "crop" in self.options:
+            self.size = int(self.options["crop"])  # fine-tuning keeps the --init model's crop
         if config.bins is not None and self.generative:
             self.options["bins"] = config.bins or None  # 0: the published four heads
         self.bins = self.options.get("bins") if self.generative else None
