@@ -55,7 +55,12 @@ def main() -> None:
         doc[name] = {"origin": origin, "auc": auc, "angle_error_deg": [
             r.get("angle_error_deg") for r in records]}  # fmt: skip
         if auc:
-            ax.plot(range(1, len(auc) + 1), auc, marker="o", label=name if origin == "model card" else f"{name} ({origin})")
+            ax.plot(
+                range(1, len(auc) + 1),
+                auc,
+                marker="o",
+                label=name if origin == "model card" else f"{name} ({origin})",
+            )
     ax.set_xlabel("epoch")
     ax.set_ylabel("validation AUC (read-out)")
     ax.set_title(f"bundled experts {args.tag}: validation AUC per epoch")
