@@ -71,11 +71,12 @@ def test_cli_uses_the_bundled_ensemble(capsys):
         "average",
         "calibrated",
         "constant",
+        "grasp-image-opinion",
         "grasp-image",
         "image",
         "stacking",
     ]
-    assert doc["trials_per_policy"] == 1 and len(doc["trials"]) == 10
+    assert doc["trials_per_policy"] == 1 and len(doc["trials"]) == 11  # one per policy
     assert all(set(p) >= {"success", "trials", "invalid"} for p in doc["policies"].values())
     assert doc["objects"][0]["object"] == "cube"
     assert doc["best_expert"] in doc["policies"]
