@@ -9,7 +9,7 @@ ensemble worker gives it: ``cores // workers``), its wall and CPU time taken ove
 runs, the stages in turns so load changes touch all alike. Then the whole in-process
 ``predict`` (read, undistort, sample, score, JSON) on all cores, as ``ecnn predict`` runs it.
 
-Run: ``.venv/bin/python benchmarks/profile.py [--repeats 5] [--markdown]``; prints one JSON
+Run: ``.venv/bin/python benchmarks/predict_stages.py [--repeats 5] [--markdown]``; prints one JSON
 document (and with ``--markdown`` the README table after it).
 """
 
