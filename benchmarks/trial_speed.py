@@ -9,7 +9,7 @@ wall-clock trials per second. The datasets of the first turn are compared grasp 
 candidates must be identical): outcome agreement, the confusion table, success rates of
 antipodal and random candidates and invalid rates of each, and physics steps per trial.
 
-    git -C /work/main archive main src | tar -x -C /tmp/old
+    mkdir -p /tmp/old && git archive main src | tar -x -C /tmp/old    # in the project root
     .venv/bin/python benchmarks/trial_speed.py --src /tmp/old/src --robot arm --scenes 20 --turns 3
 """
 
