@@ -63,7 +63,7 @@ def scene(
     seen = fill_invalid_depth(sample.depth, "inpaint", spec.object_id)
     cand, codes = sample_grasps(seen, camera, args.candidates, rng, antipodal_fraction=1.0)
     proposals = [
-        place_grasps(seen, camera, e.propose(sample, args.proposals, e.maps(sample)))
+        place_grasps(seen, camera, e.propose(sample, args.proposals, e.maps(sample)), widen=True)
         for e in experts
     ]
     holes = sample.depth == 0

@@ -1,12 +1,26 @@
 """The README's expert table: each bundled expert's source domain, its calibration on its own
-validation objects (from its model card), and, given a demo run, its test accuracy, AUC and ECE
-in the deployment and control domains and its own trial success (Panda arm); given scene
-folders (``--data NAME=DIR``, e.g. a demo's test sets), each generative expert's angle errors
-there: of its top peak against the nearest analytic success (median, 90th percentile), and of
-its maps at every analytic success.
+validation objects (from its model card), and, given a demo run, its test balanced accuracy,
+AUC and ECE (also after the domain's own calibration, ``ece_in_domain``) in the deployment and
+control domains, its share of the diversity (``rescues``) and its own trial success (Panda
+arm); given scene folders with dense analytic labels (``--data NAME=DIR``), each generative
+expert's angle errors there: of its top peak against the nearest analytic success (median,
+90th percentile) beside a random angle's, and of its maps at every analytic success.
 
-    python benchmarks/expert_table.py [--demo runs/demo/demo.json] [--tag sim-v3] \
-        [--data deployment=runs/demo/deployment/data/test --data control=...]
+The demo's test scenes carry arm labels only; test-object scenes with dense labels, in each
+domain's world (realsense sensor; mixed or opaque materials), are made by
+
+    ecnn sim generate --out runs/data/dense-test/deployment --objects test --scenes 48 \
+        --grasps-per-scene 4 --robot hand --dense 1024 --sensor realsense --conditions mixed \
+        --seed 101
+    ecnn sim generate --out runs/data/dense-test/control --objects test --scenes 32 \
+        --grasps-per-scene 4 --robot hand --dense 1024 --sensor realsense --conditions opaque \
+        --seed 102
+
+and then
+
+    python benchmarks/expert_table.py --demo runs/demo/demo.json --markdown \
+        --data deployment=runs/data/dense-test/deployment \
+        --data control=runs/data/dense-test/control
 
 Prints JSON (``--markdown`` for the table).
 """
@@ -73,7 +87,9 @@ def demo_figures(name: str, demo: dict[str, Any]) -> dict[str, Any]:
         ("control", demo["control"]["evaluation"]),
     ):
         row = next(r for r in ev["rows"] if r["name"] == name)
-        out[domain] = {k: row[k] for k in ("accuracy", "balanced_accuracy", "auc", "ece")}
+        keys = ("accuracy", "balanced_accuracy", "auc", "ece", "ece_in_domain", "rescues")
+        out[domain] = {k: row.get(k) for k in keys}
+        out[domain]["diversity"] = ev["diversity"]["share"]
     policy = demo["trials"]["policies"][name]
     out["trials"] = {"success": policy["success"], "trials": policy["trials"]}
     return out
@@ -164,6 +180,49 @@ def label_ambiguity(data: str, scenes: int | None = None) -> dict[str, float]:
     return {"share": ambiguous / total if total else float("nan"), "successes": total}
 
 
+def _f(x: float | None) -> str:
+    return "–" if x is None else f"{x:.3f}"
+
+
+def _test_cell(d: dict[str, Any] | None) -> str:
+    if not d:
+        return ""
+    return " / ".join(_f(d[k]) for k in ("balanced_accuracy", "auc", "ece", "ece_in_domain"))
+
+
+def _angle_cell(angles: dict[str, Any], where: str) -> str:
+    a = (angles.get(where) or {}).get("top_peak")
+    if not a or a["median_deg"] is None:
+        return "–"
+    chance = angles[where]["top_peak_random_angle"]["median_deg"]
+    return f"{a['median_deg']:.1f}° / {a['p90_deg']:.1f}° (random {chance:.1f}°)"
+
+
+def markdown(rows: dict[str, Any]) -> str:
+    """The README's expert table: source and test figures, angle errors, rescues, trials."""
+    lines = [
+        "| expert | source | ECE before → after (source validation) | balanced acc. / AUC "
+        "(source) | deployment test bal. acc. / AUC / ECE / ECE in domain | control test bal. "
+        "acc. / AUC / ECE / ECE in domain | top-peak angle error, median / p90, deployment | "
+        "the same, control | rescues (deployment / control) | own trials |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for n in EXPERTS:
+        r = rows[n]
+        c = r["calibration"]
+        dep, con = r.get("deployment"), r.get("control")
+        angles = r.get("angles", {})
+        rescues = f"{_f(dep['rescues'])} / {_f(con['rescues'])}" if dep and con else ""
+        trials = f"{r['trials']['success']}/{r['trials']['trials']}" if "trials" in r else ""
+        lines.append(
+            f"| {n} | {source_text(r['source'])} | {_f(c['ece_before'])} → {_f(c['ece_after'])}"
+            f" | {_f(c['balanced_accuracy_after'])} / {_f(c['auc'])} | {_test_cell(dep)} | "
+            f"{_test_cell(con)} | {_angle_cell(angles, 'deployment')} | "
+            f"{_angle_cell(angles, 'control')} | {rescues} | {trials} |"
+        )
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--demo", help="a demo run's demo.json")
@@ -189,20 +248,7 @@ def main() -> None:
     if not args.markdown:
         print(json.dumps(rows, indent=1, sort_keys=True))
         return
-    print("| expert | source | ECE before → after (source validation) | balanced acc. "
-          "(source) | AUC (source) | deployment test acc. / bal. acc. / AUC / ECE | "
-          "own trials |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|")
-    for n in EXPERTS:
-        r = rows[n]
-        c = r["calibration"]
-        dep = r.get("deployment")
-        test = (f"{dep['accuracy']:.3f} / {dep['balanced_accuracy']:.3f} / {dep['auc']:.3f} / "
-                f"{dep['ece']:.3f}") if dep else ""  # fmt: skip
-        trials = f"{r['trials']['success']}/{r['trials']['trials']}" if dep else ""
-        cal = f"{c['ece_before']:.3f} → {c['ece_after']:.3f}"
-        source = f"{c['balanced_accuracy_after']:.3f} | {c['auc']:.3f}"
-        print(f"| {n} | {source_text(r['source'])} | {cal} | {source} | {test} | {trials} |")
+    print(markdown(rows))
 
 
 if __name__ == "__main__":

@@ -89,8 +89,8 @@ def stages(
                 raw, ni, [cand]
             )
     props = GraspBatch.concat(proposals)
-    placed = place_grasps(obs.depth, cam, props)
-    out["placement"] = lambda: place_grasps(obs.depth, cam, props)
+    placed = place_grasps(obs.depth, cam, props, widen=True)
+    out["placement"] = lambda: place_grasps(obs.depth, cam, props, widen=True)
     out["scoring the proposals"] = lambda: _score_proposals(ensemble, obs, placed)
     gi = gate_input(ensemble.gate, obs, cand)
     out["gate input"] = lambda: gate_input(ensemble.gate, obs, cand)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 
@@ -164,6 +165,22 @@ def test_trials_run_with_the_realsense_sensor_and_refuse_unknown_ones(ensembles)
         run_trials(ensembles, ["average"], TrialSettings(objects="cube", sensor="kinect"))
     with pytest.raises(ConfigError, match="--appearance"):
         run_trials(ensembles, ["average"], TrialSettings(objects="cube", appearance="neon"))
+
+
+def test_proposals_join_the_sampled_candidates_or_not(ensembles):
+    settings = TrialSettings(objects="cube", poses=2, seed=1, robot="hand", candidates=8)
+    alone = run_trials(ensembles, ["ggcnn", "gqcnn"], replace(settings, proposals=0))
+    assert alone["settings"]["proposals"] == 0 and len(alone["trials"]) == 4
+    # the same scenes and candidates with the peaks added: a generative expert's best can
+    # only rise, and its own peak is in the set
+    peaks = run_trials(ensembles, ["ggcnn", "gqcnn"], settings)
+    assert peaks["settings"]["proposals"] == 5
+    for a, b in zip(alone["trials"], peaks["trials"], strict=True):
+        assert a["policy"] == b["policy"] and a["pose"] == b["pose"]
+        if a["policy"] == "ggcnn":
+            assert b["quality"] >= a["quality"] - 1e-12
+    with pytest.raises(ConfigError, match="--proposals"):
+        run_trials(ensembles, ["ggcnn"], replace(settings, proposals=-1))
 
 
 @pytest.mark.parametrize("command", ["trial", "demo"])

@@ -162,7 +162,7 @@ def predict(
         )[0]
 
     def place(g: GraspBatch) -> GraspBatch:
-        return place_grasps(observation.depth, camera, g)
+        return place_grasps(observation.depth, camera, g, widen=True)
 
     if isinstance(scorer, Ensemble):  # the sampler runs beside the generative experts' maps
         grasps, scores = scorer.propose(observation, sample, proposals, place)

@@ -97,6 +97,8 @@ def run_trials(
         raise ConfigError(f"--arm must be one of {ROBOTS}, got {settings.robot!r}")
     if settings.poses < 1 or settings.repeats < 1:
         raise ConfigError("--poses and --repeats must be >= 1")
+    if settings.proposals < 0:
+        raise ConfigError(f"--proposals must be >= 0, got {settings.proposals}")
     scorers = policy_scorers(ensembles, policies)
     config = SceneConfig(
         sensor=sensor_model(settings.sensor),
@@ -131,7 +133,7 @@ def run_trials(
                 sample,
                 cand,
                 settings.proposals,
-                place=lambda g, d=seen, cam=sim.camera: place_grasps(d, cam, g),
+                place=lambda g, d=seen, cam=sim.camera: place_grasps(d, cam, g, widen=True),
             )
             on = on_object(grasps, truth)
             counts = candidate_counts(on_object(cand, truth), codes, on)

@@ -18,6 +18,7 @@ from ecnn.evaluate.run import evaluate
 from ecnn.evaluate.tables import routing_text, scorecard_text, table, usage_table
 from ecnn.evaluate.usage import gate_usage
 from ecnn.experts import create
+from ecnn.experts.calibration import expected_calibration_error
 from ecnn.experts.registry import save_weights
 from ecnn.fileio import read_json
 from ecnn.gating import create as create_gate
@@ -130,6 +131,13 @@ def test_oracles_use_the_calibrated_experts(setup):
     )
     assert rows["oracle-best-or-fail"]["members"] == [result["best_expert"], "always-fail"]
     assert rows["oracle-best-or-fail"]["accuracy"] >= rows["always-fail"]["accuracy"]
+    right = (q >= 0.5) == (y[:, None] == 1)
+    best_wrong = ~right[:, k]
+    for j, name in enumerate(EXPERTS):  # each expert's ECE after this domain's calibration
+        assert rows[name]["ece_in_domain"] == pytest.approx(expected_calibration_error(q[:, j], y))
+        assert rows[name]["rescues"] == pytest.approx(np.mean(best_wrong & right[:, j]))
+    assert rows[result["best_expert"]]["rescues"] == 0.0
+    assert max(rows[n]["rescues"] for n in EXPERTS) <= result["diversity"]["share"] + 1e-12
 
 
 def test_gate_usage_of_each_gate(setup):

@@ -12,8 +12,10 @@ from ecnn.sim.analytic import PANDA, pixels_per_metre
 from ecnn.sim.sampler import (
     ANTIPODAL,
     FLOOR_MARGIN,
+    MIN_PENETRATION,
     RANDOM,
     RANDOM_MARGIN,
+    WIDEN_STEPS,
     place_grasps,
     sample_grasps,
 )
@@ -191,3 +193,26 @@ def test_place_grasps_puts_the_tip_below_the_top_and_above_the_floor():
     assert placed.depth[0] == pytest.approx(0.565)
     assert placed.depth[1] <= 0.55 - FLOOR_MARGIN + 1e-9
     assert np.array_equal(placed.data[:, [0, 1, 3, 4]], g.data[:, [0, 1, 3, 4]])
+
+
+def test_widen_opens_a_proposal_until_its_fingers_clear_the_object():
+    cam = Camera.overhead()
+    depth = np.full((300, 300), 0.6)
+    depth[130:170, 140:160] = 0.55  # 40 px along v, 20 px along u
+    depth[20:120, 20:120] = 0.55  # a box wider than the gripper opens
+    g = GraspBatch.create(
+        [150.0, 150.0, 70.0], [150.0, 150.0, 70.0], 0.55, [40.0, 20.0, 20.0], [0.0, np.pi / 2, 0.0]
+    )
+    plain = place_grasps(depth, cam, g)
+    wide = place_grasps(depth, cam, g, widen=True)
+    assert np.array_equal(wide.data[0], plain.data[0])  # already clear: untouched
+    assert np.array_equal(wide.data[2], plain.data[2])  # no opening clears it: as placed
+    widest = PANDA.max_opening * pixels_per_metre(cam, 0.565)
+    assert 40.0 < wide.width[1] <= widest + 1e-9
+    assert wide.depth[1] == pytest.approx(0.565)  # reaches 1.5 cm into the box
+    assert wide.depth[1] >= 0.55 + MIN_PENETRATION
+    # the smallest opening of the steps that clears it: one step less does not
+    step = (widest - 20.0) / WIDEN_STEPS
+    less = g[1:2].data.copy()
+    less[:, 3] = wide.width[1] - step
+    assert place_grasps(depth, cam, GraspBatch(less)).depth[0] < 0.55 + MIN_PENETRATION

@@ -45,6 +45,7 @@ def _trial(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         args.seed,
         args.arm,
         args.candidates,
+        args.proposals,
         sensor=args.sensor,
         appearance=args.appearance,
         conditions=args.conditions,
@@ -83,6 +84,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="7-DoF Panda arm (default) or the floating hand",
     )
     p.add_argument("--candidates", type=int, default=64, help="antipodal candidates per scene")
+    p.add_argument(
+        "--proposals",
+        type=int,
+        default=5,
+        help="peaks per generative expert added to the candidates (0: the sampled ones only)",
+    )
     add_rgb_candidates(p)
     p.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
     add_sensor_arguments(p)

@@ -197,16 +197,27 @@ def _rows(
     where: np.ndarray | None = None,
 ) -> list[dict[str, Any]]:
     """The rows of every scored model and the two oracles on the grasps ``where`` (all when
-    None), each with its intervals, paired difference from ``best`` and gate usage."""
+    None), each with its intervals, paired difference from ``best`` and gate usage. An expert's
+    row adds ``rescues`` (its share of the diversity: grasps the best expert gets wrong and it
+    gets right, on the oracle's qualities) and, where an ensemble carries a calibration
+    (``calibrated_q``: fitted on this domain's gate-train labels), ``ece_in_domain``."""
     pick = np.ones(len(seen.y), bool) if where is None else where
     y, objects, scene = seen.y[pick], seen.objects[pick], seen.scene[pick]
     common = {"grasps": int(pick.sum()), "scenes": len(np.unique(scene))}
     q_best = seen.q[pick, names.index(best)]
+    q = calibrated_q[pick]
+    right = expert_correct(q, y)
+    best_wrong = ~right[:, names.index(best)]
     rows = []
     for s in scored:
         quality = s.quality[pick]
         r = {"name": s.name, "kind": s.kind, **summarize(quality, y, objects, rounds, seed),
              **common, **s.flags, **s.extra}  # fmt: skip
+        if s.kind == "expert":
+            k = names.index(s.name)
+            r["rescues"] = float(np.mean(best_wrong & right[:, k])) if len(y) else float("nan")
+            if calibrated:
+                r["ece_in_domain"] = METRICS["ece"](q[:, k], y)
         if s.compare:
             diff, ci = paired_difference(quality, q_best, y, objects, rounds, seed)
             r |= {"vs_best_expert": diff, "vs_best_expert_ci": ci}
@@ -214,7 +225,6 @@ def _rows(
             w = s.weights[pick]
             r["gate_usage"] = gate_usage([w[scene == i] for i in np.unique(scene)], names)
         rows.append(r)
-    q = calibrated_q[pick]
     return rows + _oracles(q, calibrated, y, objects, names, best, rounds, seed, common, leak)
 
 

@@ -109,7 +109,8 @@ class AngleReadout(MapsReadout):
     ) -> list[AngleMaps]:
         """Post-process ``(logits, widths)`` outputs ``(B, K, S, S)``, one per transform."""
         logits, widths = (o.float().numpy() for o in outputs[:2])
-        quality = 1.0 / (1.0 + np.exp(-logits))
+        with np.errstate(over="ignore"):  # exp(-logit) overflows to inf: quality 0, as it is
+            quality = 1.0 / (1.0 + np.exp(-logits))
         result = []
         for i, t in enumerate(transforms):
             q = gaussian(np.ascontiguousarray(quality[i].transpose(1, 2, 0)), self.quality_sigma)

@@ -48,6 +48,8 @@ physics success 26 % at 2 cm, 14 % at 4 cm: close enough to the object to be inf
 negatives, far enough to stay the low-success baseline.
 """
 
+WIDEN_STEPS = 8
+"""Openings :func:`place_grasps` tries, evenly up to the gripper's largest, for ``widen``."""
 _PAIR_BATCH = 256
 _MAX_EDGES = 6000
 _PROFILE_SAMPLES = 32
@@ -282,22 +284,10 @@ def sample_grasps(
     return GraspBatch.concat([anti, rand]), codes
 
 
-def place_grasps(
-    depth: np.ndarray,
-    camera: Camera,
-    grasps: GraspBatch,
-    offset: float = 0.015,
-    gripper: Gripper = PANDA,
-) -> GraspBatch:
-    """The grasps with the depth the samplers give: ``offset`` below the highest point between
-    the fingers, kept :data:`FLOOR_MARGIN` above what lies under them.
-
-    For grasps whose depth was read at their centre pixel (generative proposals): closing at
-    the surface itself grips nothing.
-    """
-    if len(grasps) == 0:
-        return grasps
-    d_img = check_depth(depth, camera)
+def _placed_depth(
+    d_img: np.ndarray, camera: Camera, grasps: GraspBatch, offset: float, gripper: Gripper
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per grasp, the gripper depth :func:`place_grasps` gives and the top between the fingers."""
     c, s = np.cos(grasps.angle), np.sin(grasps.angle)
     half = grasps.width / 2
     top = _segment_profile(
@@ -314,6 +304,45 @@ def place_grasps(
         gripper.finger_width * ppm,
         gripper.finger_thickness * ppm,
     )
+    return np.minimum(placed, floor - FLOOR_MARGIN), top
+
+
+def place_grasps(
+    depth: np.ndarray,
+    camera: Camera,
+    grasps: GraspBatch,
+    offset: float = 0.015,
+    gripper: Gripper = PANDA,
+    widen: bool = False,
+) -> GraspBatch:
+    """The grasps with the depth the samplers give: ``offset`` below the highest point between
+    the fingers, kept :data:`FLOOR_MARGIN` above what lies under them.
+
+    For grasps whose depth was read at their centre pixel (generative proposals): closing at
+    the surface itself grips nothing. ``widen`` (for proposals, whose opening is a network's
+    regression): a grasp whose fingers would land on the object, so that it stays less than
+    :data:`MIN_PENETRATION` below the top (the antipodal sampler drops such grasps), opens to the
+    smallest of :data:`WIDEN_STEPS` wider openings, up to the gripper's largest, that reaches in;
+    one that none reaches keeps its opening.
+    """
+    if len(grasps) == 0:
+        return grasps
+    d_img = check_depth(depth, camera)
     data = grasps.data.copy()
-    data[:, 2] = np.minimum(placed, floor - FLOOR_MARGIN)
+    data[:, 2], top = _placed_depth(d_img, camera, grasps, offset, gripper)
+    short = np.flatnonzero(data[:, 2] < top + MIN_PENETRATION) if widen else []
+    if len(short):
+        widest = gripper.max_opening * pixels_per_metre(camera, top[short] + offset)
+        start = data[short, 3]
+        for step in np.arange(1, WIDEN_STEPS + 1) / WIDEN_STEPS:
+            wider = data[short].copy()
+            wider[:, 3] = np.maximum(start, start + step * (widest - start))
+            placed, reach = _placed_depth(d_img, camera, GraspBatch(wider), offset, gripper)
+            ok = placed >= reach + MIN_PENETRATION
+            wider[:, 2] = placed
+            data[short[ok]] = wider[ok]
+            short, start = short[~ok], start[~ok]
+            widest = widest[~ok]
+            if not len(short):
+                break
     return GraspBatch(data)

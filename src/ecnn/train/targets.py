@@ -67,16 +67,6 @@ def grasp_maps(
         maps[5, rr, cc] = 1.0
     maps[4, ambiguous] = 0.0
     return maps
-    grasps, thirds = _centre_thirds(rectangles)
-    for rect, angle, width in zip(thirds, grasps.angle, grasps.width, strict=True):
-        rr, cc = polygon(rect[:, 1], rect[:, 0], shape)
-        maps[0, rr, cc] = 1.0
-        maps[1, rr, cc] = np.cos(2 * angle)
-        maps[2, rr, cc] = np.sin(2 * angle)
-        maps[3, rr, cc] = min(max(width, 0.0), WIDTH_SCALE) / WIDTH_SCALE
-        maps[4, rr, cc] = 1.0
-        maps[5, rr, cc] = 1.0
-    return maps
 
 
 def angle_targets(
