@@ -106,8 +106,8 @@ def instrumented(job: Job, watch: Stopwatch) -> Iterator[None]:
     """Wrap every stage of ``simulate_scene`` with ``watch`` while inside."""
     make_robot = generate._robot
 
-    def robot(name: str, client: int) -> Any:
-        made = watch.timed("robot_load", make_robot)(name, client)
+    def robot(name: str, client: int, visual: bool) -> Any:
+        made = watch.timed("robot_load", make_robot)(name, client, visual)
         made.execute = watch.trial(made.execute)
         if hasattr(made, "kinematics"):
             made.kinematics.solve = watch.timed("trial_ik", made.kinematics.solve)

@@ -92,6 +92,24 @@ def make_scene(scene_id: str = "s0", seed: int = 0, size: int = 64, n_grasps: in
     )
 
 
+def rest_cube(client: int, at: tuple[float, float], yaw: float) -> int:
+    """The named ``cube`` (5 cm) put at ``at`` on the table turned by ``yaw`` and left 60 steps
+    to rest; its body id."""
+    import pybullet as p
+
+    from ecnn.sim.objects import parse_objects
+
+    spec = parse_objects("cube")[0]
+    quat = p.getQuaternionFromEuler([0, 0, yaw])
+    body = p.loadURDF(
+        spec.urdf, [*at, 0.026], quat, globalScaling=spec.scale, physicsClientId=client
+    )
+    p.changeDynamics(body, -1, lateralFriction=1.0, physicsClientId=client)
+    for _ in range(60):
+        p.stepSimulation(physicsClientId=client)
+    return body
+
+
 def benchmark_module(name: str):
     """Import ``benchmarks/<name>.py`` (tests run small versions of some benchmarks)."""
     import importlib.util

@@ -111,7 +111,10 @@ def run_trials(
         spec = objects[o]
         rng = np.random.default_rng(np.random.SeedSequence([settings.seed, o, pose]))
         with SimScene(config) as sim:
-            robot = PandaArm(sim.client) if settings.robot == "panda" else FloatingHand(sim.client)
+            if settings.robot == "panda":
+                robot = PandaArm(sim.client, visual=config.shadows)
+            else:
+                robot = FloatingHand(sim.client)
             obj = sim.drop(spec, rng)
             robot.park()
             sample = sim.observe(obj, rng)

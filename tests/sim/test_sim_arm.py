@@ -9,12 +9,14 @@ import pybullet as p
 import pytest
 
 from ecnn.camera import GripperPose
-from ecnn.sim.arm import STATIC_LINKS, PandaArm, TrialAbort
+from ecnn.sim.arm import PandaArm, TrialAbort
 from ecnn.sim.hand import TIP_OFFSET, HandSettings
 from ecnn.sim.ik import HAND_LINK, LEFT_FINGER_LINK, RIGHT_FINGER_LINK
 from ecnn.sim.objects import parse_objects
-from ecnn.sim.outcome import CLEARANCE, Outcome, clearance
-from ecnn.sim.scene import TIME_STEP, SceneConfig, SimScene
+from ecnn.sim.outcome import Outcome
+from ecnn.sim.scene import SceneConfig, SimScene
+
+from conftest import rest_cube
 
 CUBE_AT = (0.08, -0.05)
 CUBE_YAW = 0.4
@@ -35,14 +37,7 @@ def world():
 def cube(world):
     """The named ``cube`` (5 cm) resting at CUBE_AT turned by CUBE_YAW; removed afterwards."""
     scene, _ = world
-    spec = parse_objects("cube")[0]
-    quat = p.getQuaternionFromEuler([0, 0, CUBE_YAW])
-    body = p.loadURDF(
-        spec.urdf, [*CUBE_AT, 0.026], quat, globalScaling=spec.scale, physicsClientId=scene.client
-    )
-    p.changeDynamics(body, -1, lateralFriction=1.0, physicsClientId=scene.client)
-    for _ in range(60):
-        p.stepSimulation(physicsClientId=scene.client)
+    body = rest_cube(scene.client, CUBE_AT, CUBE_YAW)
     state = scene.save()
     yield body
     scene.restore(state)
@@ -173,19 +168,16 @@ def test_misses_are_decided_without_lifting(world, cube) -> None:
         assert result.steps < SETTINGS.hold_steps + 120  # no lift (120 steps) and no hold
 
 
-def test_the_descent_is_simulated_from_where_the_hand_nears_the_cube(world, cube) -> None:
+def test_the_hold_ends_once_the_held_cube_is_at_rest(world, cube) -> None:
     scene, arm = world
-    speed = SETTINGS.descend_speed
-    above, target = np.array([*CUBE_AT, 0.095]), np.array([*CUBE_AT, 0.015])
-    path = arm._line(above, target, arm.kinematics.wrist_yaw(target, CUBE_YAW), start=None)
-    arm._fingers(0.015, reset=True)  # narrower than the cube: the fingers land on its top
-    trajectory = arm._trajectory(path, speed)
-    skipped = arm._free_descent(trajectory, speed)
-    gaps = []
-    for q in trajectory[: skipped + 1]:
-        arm._set_joints(q)
-        gaps.append(clearance(scene.client, arm.body, STATIC_LINKS))
-    assert min(gaps) >= CLEARANCE  # nothing touched in the part that is not simulated
-    assert gaps[-1] < CLEARANCE + 2 * 2 * speed * TIME_STEP  # and it goes as far as allowed
-    assert skipped * speed * TIME_STEP > 0.03  # most of the way from 9.5 cm to the 5 cm top
-    arm.park()
+    pose = GripperPose(np.array([*CUBE_AT, 0.015]), CUBE_YAW + np.pi / 2, 0.06)
+    state = scene.save()
+    results = []
+    for hold_steps in (60, 600):
+        scene.restore(state)
+        arm.settings = HandSettings(hold_steps=hold_steps)
+        results.append(arm.execute(pose, cube))
+    arm.settings = SETTINGS
+    assert all(r.outcome is Outcome.SUCCESS for r in results), results
+    assert results[0].steps == results[1].steps  # ended by the rest test, not by the count
+    assert results[0].lift_m == pytest.approx(results[1].lift_m)

@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pybullet as p
 import pytest
 
-from ecnn.sim.outcome import LOOKAHEAD, clearance, left_behind, pinched
+from ecnn.camera import GripperPose
+from ecnn.sim.outcome import (
+    LOOKAHEAD,
+    Outcome,
+    TrialAbort,
+    clearance,
+    left_behind,
+    pinched,
+    run_trial,
+)
 
 
 @pytest.fixture
@@ -40,3 +50,35 @@ def test_contact_tests_follow_the_contact_points(world) -> None:
     assert left_behind(c, a, b, tip_height=0.1)  # b's top (5 cm) is well below 10 cm
     assert not left_behind(c, a, b, tip_height=0.052)  # not below the tips by BELOW_TIPS
     assert pinched(c, a, (-1,), plane) and not pinched(c, a, (-1,), b)
+
+
+class Stalling:
+    """A robot whose approach aborts after 5 steps (what the protocol makes of it)."""
+
+    def __init__(self, client: int, body: int) -> None:
+        self.client, self.body, self.fingers, self.steps = client, body, (0, 1), 0
+        self.parked = False
+
+    def reach(self, pose: GripperPose, obj: int) -> None:
+        for _ in range(5):
+            p.stepSimulation(physicsClientId=self.client)
+            self.steps += 1
+        raise TrialAbort("timeout: the pre-grasp pose did not settle")
+
+    def park(self) -> None:
+        self.parked = True
+
+    def note(self) -> str:
+        return "; never used"
+
+
+def test_an_aborted_trial_is_invalid_and_the_robot_parks(world) -> None:
+    c, _, a, b = world
+    p.setGravity(0, 0, -9.81, physicsClientId=c)
+    robot = Stalling(c, a)
+    robot.steps = 99  # a previous trial's
+    result = run_trial(robot, GripperPose(np.zeros(3), 0.0, 0.05), b, success_lift_m=0.1)
+    assert result.outcome is Outcome.INVALID and result.steps == 5
+    assert result.reason == "timeout: the pre-grasp pose did not settle"
+    assert result.lift_m < 0  # b fell towards the plane in the 5 steps
+    assert robot.parked

@@ -108,8 +108,9 @@ def scene_rng(seed: int, index: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([seed, index]))
 
 
-def _robot(name: str, client: int) -> FloatingHand | PandaArm:
-    return PandaArm(client) if name == "arm" else FloatingHand(client)
+def _robot(name: str, client: int, visual: bool) -> FloatingHand | PandaArm:
+    """The robot ``name``; ``visual=False``: the arm without its visual meshes (never seen)."""
+    return PandaArm(client, visual=visual) if name == "arm" else FloatingHand(client)
 
 
 def simulate_scene(job: Job, index: int) -> Sample:
@@ -117,7 +118,7 @@ def simulate_scene(job: Job, index: int) -> Sample:
     rng = scene_rng(job.seed, index)
     unsettled: list[str] = []
     with SimScene(job.scene) as sim:
-        robot = _robot(job.robot, sim.client)
+        robot = _robot(job.robot, sim.client, visual=job.scene.shadows)
         while True:  # an object that never settles is replaced by another draw from the spec
             spec = job.objects[int(rng.integers(len(job.objects)))]
             try:

@@ -35,13 +35,11 @@ from ecnn.fileio import write_bytes
 from ecnn.sim.objects import data_path
 from ecnn.sim.outcome import (
     CLEARANCE,
-    Outcome,
+    TrialAbort,
     TrialResult,
     clearance,
-    closing_misses,
     left_behind,
-    pinched,
-    shut_empty,
+    run_trial,
 )
 from ecnn.sim.scene import TIME_STEP
 
@@ -174,6 +172,8 @@ class FloatingHand:
         }
         self.axes = [names[f"{a}_joint"] for a in ("x", "y", "z", "yaw")]
         self.fingers = (names["left_finger_joint"], names["right_finger_joint"])
+        self.steps = 0
+        self._target = (0.0, 0.0, 0.0, 0.0)  # the trial's grasp: x, y, tip height, yaw
         self.park()
 
     def _set(self, values: list[float], half_opening: float, sinking: float = 0.0) -> None:
@@ -218,24 +218,43 @@ class FloatingHand:
         """Current height of the point between the fingertips (m)."""
         return p.getJointState(self.body, self.axes[2], physicsClientId=self.client)[0]
 
-    def _run(
-        self, steps: int, obj: int, until: Callable[[], bool] | None = None
-    ) -> tuple[int, str]:
-        """Step up to ``steps`` times, stopping early once ``until()`` holds: (steps, problem)."""
+    def _run(self, steps: int, obj: int, until: Callable[[], bool] | None = None) -> None:
+        """Step up to ``steps`` times, stopping early once ``until()`` holds.
+
+        Raises :class:`TrialAbort` when ``obj`` blows up or leaves the workspace.
+        """
         c = self.client
         for k in range(1, steps + 1):
             p.stepSimulation(physicsClientId=c)
+            self.steps += 1
             if k < 16 or (k % CHECK_EVERY and k != steps):
                 continue
             pos, _ = p.getBasePositionAndOrientation(obj, physicsClientId=c)
             vel, _ = p.getBaseVelocity(obj, physicsClientId=c)
             if not np.all(np.isfinite(pos)) or np.linalg.norm(vel) > self.settings.max_speed:
-                return k, "physics blow-up"
+                raise TrialAbort("physics blow-up")
             if max(abs(pos[0]), abs(pos[1])) > WORKSPACE or pos[2] < -0.05:
-                return k, "object left the workspace"
+                raise TrialAbort("object left the workspace")
             if until is not None and until():
-                return k, ""
-        return steps, ""
+                return
+
+    def _phase(
+        self,
+        z: float,
+        speed: float,
+        opening: float,
+        steps: int,
+        obj: int,
+        until: Callable[[], bool] | None = None,
+    ) -> None:
+        """Drive the tip to height ``z`` (the grasp's x, y and yaw) and the fingers to
+        ``opening``, then :meth:`_run`."""
+        x, y, _, yaw = self._target
+        self._drive([x, y, z, yaw], speed, opening, self.settings.finger_speed)
+        self._run(steps, obj, until)
+
+    def _reached(self, target: float) -> Callable[[], bool]:
+        return lambda: abs(self.tip_height() - target) < 0.002
 
     def _dropped(self, obj: int) -> Callable[[], bool]:
         """A test that the lifting hand has left the object behind (it cannot succeed any more)."""
@@ -258,65 +277,53 @@ class FloatingHand:
             n += advance
         return n // CHECK_EVERY * CHECK_EVERY
 
-    def execute(self, pose: GripperPose, object_body: int) -> TrialResult:
-        """Run one top-down grasp trial on ``object_body``; the hand is parked afterwards."""
-        s, c = self.settings, self.client
+    # --- the trial (:func:`ecnn.sim.outcome.run_trial`) ----------------------------------
+    def reach(self, pose: GripperPose, obj: int) -> None:
+        """Set the open hand above the grasp and descend to the grasp depth."""
+        s = self.settings
         x, y, z = (float(a) for a in pose.position)
         z = max(z, MIN_TIP_HEIGHT)
-        top = p.getAABB(object_body, physicsClientId=c)[1][2]
-        start = max(z + s.approach_m, top + 0.02)
+        self._target = (x, y, z, pose.yaw)
+        start = max(z + s.approach_m, p.getAABB(obj, physicsClientId=self.client)[1][2] + 0.02)
         half = float(np.clip(pose.opening / 2 + s.open_margin_m, 0.005, MAX_HALF_OPENING))
-        z0 = p.getBasePositionAndOrientation(object_body, physicsClientId=c)[0][2]
-        rate = 1.0 / TIME_STEP
-        descend = int((start - z) / s.descend_speed * rate) + 30
+        descend = int((start - z) / s.descend_speed / TIME_STEP) + 30
         skipped = self._free_descent([x, y, start, pose.yaw], half, descend - 30 - 16)
         moving = s.descend_speed if skipped else 0.0  # as if it had descended there
         self._set([x, y, start - skipped * s.descend_speed * TIME_STEP, pose.yaw], half, moving)
-        steps = 0
+        self._phase(z, s.descend_speed, half, descend - skipped, obj, self._reached(z))
 
-        def phase(
-            target_z: float, speed: float, opening: float, n: int, until: Callable[[], bool] | None
-        ) -> str:
-            nonlocal steps
-            self._drive([x, y, target_z, pose.yaw], speed, opening, s.finger_speed)
-            k, problem = self._run(n, object_body, until)
-            steps += k
-            return problem
-
-        def reached(target: float) -> Callable[[], bool]:
-            return lambda: abs(self.tip_height() - target) < 0.002
+    def close_fingers(self, obj: int) -> None:
+        """Close under force control until the fingers stop (at most ``close_steps``)."""
 
         def closed() -> bool:
-            states = p.getJointStates(self.body, self.fingers, physicsClientId=c)
+            states = p.getJointStates(self.body, self.fingers, physicsClientId=self.client)
             return all(abs(v) < 0.002 for _, v, _, _ in states)
 
-        lift_to = z + s.lift_m
-        lift = int(s.lift_m / s.lift_speed * rate) + 30
-        problem, decided = phase(z, s.descend_speed, half, descend - skipped, reached(z)), ""
-        if not problem and closing_misses(c, self.body, self.fingers, object_body):
-            decided = "closing the fingers cannot touch it"
-        elif not problem:
-            problem = phase(z, s.descend_speed, 0.0, s.close_steps, closed)
-        if not (problem or decided) and shut_empty(c, self.body, self.fingers, object_body):
-            decided = "the fingers shut on nothing"
-        if not (problem or decided):
-            dropped = self._dropped(object_body)
-            up = reached(lift_to)
-            problem = phase(lift_to, s.lift_speed, 0.0, lift, lambda: up() or dropped())
-            if not problem and dropped():
-                decided = "the object was left behind"
-            elif not problem and abs(self.tip_height() - lift_to) > 0.02:
-                problem = "timeout: the hand did not reach its lift height"
-            if not problem and not decided:
-                problem = phase(lift_to, s.lift_speed, 0.0, s.hold_steps, None)
-        rise = p.getBasePositionAndOrientation(object_body, physicsClientId=c)[0][2] - z0
-        if decided:
-            result = TrialResult(Outcome.FAILURE, rise, steps, f"not lifted ({decided})")
-        elif problem:
-            result = TrialResult(Outcome.INVALID, rise, steps, problem)
-        elif rise > s.success_lift_m and pinched(c, self.body, self.fingers, object_body):
-            result = TrialResult(Outcome.SUCCESS, rise, steps, "lifted")
-        else:
-            result = TrialResult(Outcome.FAILURE, rise, steps, "not lifted")
-        self.park()
-        return result
+        s = self.settings
+        self._phase(self._target[2], s.descend_speed, 0.0, s.close_steps, obj, closed)
+
+    def lift(self, pose: GripperPose, obj: int) -> bool:
+        """Lift ``lift_m``; False once the object was left behind."""
+        s = self.settings
+        lift_to = self._target[2] + s.lift_m
+        dropped, up = self._dropped(obj), self._reached(lift_to)
+        steps = int(s.lift_m / s.lift_speed / TIME_STEP) + 30
+        self._phase(lift_to, s.lift_speed, 0.0, steps, obj, lambda: up() or dropped())
+        if dropped():
+            return False
+        if abs(self.tip_height() - lift_to) > 0.02:
+            raise TrialAbort("timeout: the hand did not reach its lift height")
+        return True
+
+    def hold(self, obj: int) -> None:
+        """Hold ``hold_steps`` steps at the lift height."""
+        s = self.settings
+        self._phase(self._target[2] + s.lift_m, s.lift_speed, 0.0, s.hold_steps, obj)
+
+    def note(self) -> str:
+        """Nothing to add to a trial's reason."""
+        return ""
+
+    def execute(self, pose: GripperPose, object_body: int) -> TrialResult:
+        """Run one top-down grasp trial on ``object_body``; the hand is parked afterwards."""
+        return run_trial(self, pose, object_body, self.settings.success_lift_m)

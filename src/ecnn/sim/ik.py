@@ -74,7 +74,7 @@ def pose_error(
     The closing axis is symmetric under a half turn about the fingers, so the hand rotated by pi
     about its z axis counts as the same pose.
     """
-    mm = float(np.linalg.norm(np.asarray(position) - np.asarray(target)) * 1e3)
+    mm = math.dist(position, target) * 1e3
     # trace(T R^T) and trace(T F R^T), F the half turn about z: cos of the angle is (trace-1)/2
     m = np.asarray(target_rotation) * np.asarray(rotation)
     straight = m.sum()
@@ -90,7 +90,8 @@ class PandaKinematics:
         self.base_position = np.asarray(base_position, dtype=np.float64)
         self.max_rounds = max_rounds
         self.client = p.connect(p.DIRECT)
-        self.body = load_panda(self.client, base_position, kinematic=True)
+        self.body = load_panda(self.client, base_position, visual=False, collision=False)
+        self._at: np.ndarray | None = None  # the configuration the twin is in
         self._finalizer = weakref.finalize(self, p.disconnect, physicsClientId=self.client)
 
     def close(self) -> None:
@@ -114,10 +115,16 @@ class PandaKinematics:
         q[6] = q[0] - HAND_MOUNT_YAW - yaw
         return q
 
+    def _put(self, q: np.ndarray) -> None:
+        """Set the twin's joints to ``q`` (nothing to do where it already is)."""
+        if self._at is None or not np.array_equal(self._at, q):
+            angles = [[float(a)] for a in q]
+            p.resetJointStatesMultiDof(self.body, ARM_JOINTS, angles, physicsClientId=self.client)
+            self._at = np.array(q, dtype=np.float64)
+
     def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tip frame (position, rotation) of arm configuration ``q`` (7 joints)."""
-        angles = [[float(a)] for a in q]
-        p.resetJointStatesMultiDof(self.body, ARM_JOINTS, angles, physicsClientId=self.client)
+        self._put(q)
         return tip_frame(self.client, self.body)
 
     def solve(
@@ -133,7 +140,7 @@ class PandaKinematics:
         quat = top_down_quaternion(yaw)
         q = self.seed(target, yaw) if start is None else np.asarray(start, dtype=np.float64)
         for _ in range(self.max_rounds):
-            self.forward(q)
+            self._put(q)  # the solver starts from the twin's configuration
             full = p.calculateInverseKinematics(
                 self.body,
                 HAND_LINK,
@@ -152,18 +159,20 @@ class PandaKinematics:
 
 
 @cache
-def panda_urdf_path(kinematic: bool = False) -> Path:
+def panda_urdf_path(visual: bool = True, collision: bool = True) -> Path:
     """pybullet_data's panda.urdf with rigid finger contacts, written once into the temp folder.
 
     The original gives the fingers soft contacts (stiffness 30000, damping 1000); without them
     the fingers touch like the floating hand's, whose settings were measured to hold grasps.
-    ``kinematic``: without visual and collision shapes (for the twin; loads much faster).
+    ``visual=False``: without visual meshes (the physics is the same; loads about 5x faster);
+    ``collision=False`` too: the kinematic twin (loads much faster still).
     """
     source = data_path() / PANDA_URDF
     text = re.sub(r"\s*<(stiffness|damping) value=\"[^\"]*\"/>", "", source.read_text())
     text = text.replace("package://meshes", str(source.parent / "meshes"))
-    if kinematic:
-        text = re.sub(r"\s*<(visual|collision)>.*?</\1>", "", text, flags=re.DOTALL)
+    for shape, kept in (("visual", visual), ("collision", collision)):
+        if not kept:
+            text = re.sub(rf"\s*<{shape}>.*?</{shape}>", "", text, flags=re.DOTALL)
     digest = hashlib.sha1(text.encode()).hexdigest()[:12]
     path = Path(tempfile.gettempdir()) / f"ecnn-panda-{digest}.urdf"
     if not path.exists():
@@ -172,11 +181,14 @@ def panda_urdf_path(kinematic: bool = False) -> Path:
 
 
 def load_panda(
-    client: int, base_position: tuple[float, float, float], kinematic: bool = False
+    client: int,
+    base_position: tuple[float, float, float],
+    visual: bool = True,
+    collision: bool = True,
 ) -> int:
     """Load the Panda (:func:`panda_urdf_path`) with a fixed base; returns the body id."""
     return p.loadURDF(
-        str(panda_urdf_path(kinematic)),
+        str(panda_urdf_path(visual, collision)),
         list(base_position),
         useFixedBase=True,
         physicsClientId=client,

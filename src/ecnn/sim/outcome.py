@@ -8,15 +8,20 @@ both robots use to skip simulation whose outcome is already known.
   fingers shut on nothing (:func:`shut_empty`), or a lift that has left the object behind, wholly
   below the fingertips and touching nothing of the robot (:func:`left_behind`), cannot succeed
   any more: the trial ends there as a failure.
+
+:func:`run_trial` is the protocol both robots follow (approach, close, lift, hold, judge); each
+robot supplies its own motions (:class:`Grasper`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Protocol
 
 import pybullet as p
 
+from ecnn.camera import GripperPose
 from ecnn.data.sample import FAILURE, INVALID, SUCCESS
 
 CLEARANCE = 0.002
@@ -46,6 +51,77 @@ class TrialResult:
     lift_m: float = 0.0
     steps: int = 0
     reason: str = ""
+
+
+class TrialAbort(Exception):
+    """A trial ends early as INVALID; the message says why."""
+
+
+class Grasper(Protocol):
+    """A robot that executes top-down grasps in its PyBullet ``client`` (the hand, the arm)."""
+
+    client: int
+    body: int
+    fingers: tuple[int, ...]
+    steps: int
+    """Physics steps simulated in the current trial."""
+
+    def reach(self, pose: GripperPose, obj: int) -> None:
+        """Bring the open fingers to the grasp pose (raises :class:`TrialAbort`)."""
+
+    def close_fingers(self, obj: int) -> None:
+        """Close the fingers on ``obj`` until they have stopped (raises :class:`TrialAbort`)."""
+
+    def lift(self, pose: GripperPose, obj: int) -> bool:
+        """Lift straight up; False once ``obj`` was left behind (raises :class:`TrialAbort`)."""
+
+    def hold(self, obj: int) -> None:
+        """Hold the lifted object (raises :class:`TrialAbort`)."""
+
+    def park(self) -> None:
+        """Move out of the camera's view."""
+
+    def note(self) -> str:
+        """Appended to the trial's reason (e.g. the measured pose errors)."""
+
+
+def run_trial(robot: Grasper, pose: GripperPose, obj: int, success_lift_m: float) -> TrialResult:
+    """Grasp ``obj`` at ``pose``, lift and hold; the outcome (the robot parked after).
+
+    Success = ``obj`` rose more than ``success_lift_m`` (m) and touches every finger; a trial
+    aborted (:class:`TrialAbort`) is INVALID; a decided failure ends the trial at once.
+    """
+    c = robot.client
+    z0 = p.getBasePositionAndOrientation(obj, physicsClientId=c)[0][2]
+    robot.steps = 0
+    decided = problem = ""
+    try:
+        robot.reach(pose, obj)
+        if closing_misses(c, robot.body, robot.fingers, obj):
+            decided = "closing the fingers cannot touch it"
+        else:
+            robot.close_fingers(obj)
+            if shut_empty(c, robot.body, robot.fingers, obj):
+                decided = "the fingers shut on nothing"
+            elif not robot.lift(pose, obj):
+                decided = "the object was left behind"
+            else:
+                robot.hold(obj)
+    except TrialAbort as e:
+        problem = str(e)
+    rise = float(p.getBasePositionAndOrientation(obj, physicsClientId=c)[0][2] - z0)
+    if problem:
+        result = TrialResult(Outcome.INVALID, rise, robot.steps, problem)
+    elif decided:
+        result = TrialResult(
+            Outcome.FAILURE, rise, robot.steps, f"not lifted ({decided}){robot.note()}"
+        )
+    elif rise > success_lift_m and pinched(c, robot.body, robot.fingers, obj):
+        result = TrialResult(Outcome.SUCCESS, rise, robot.steps, f"lifted{robot.note()}")
+    else:
+        result = TrialResult(Outcome.FAILURE, rise, robot.steps, f"not lifted{robot.note()}")
+    robot.park()
+    return result
 
 
 def clearance(client: int, body: int, static_links: tuple[int, ...] = ()) -> float:

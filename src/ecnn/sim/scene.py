@@ -71,6 +71,12 @@ class SceneConfig:
             raise ConfigError(f"--appearance must be one of {APPEARANCES}, got {self.appearance!r}")
         conditions.condition_names(self.conditions)
 
+    @property
+    def shadows(self) -> bool:
+        """Whether renders may draw shadows (``appearance="strong"``): a robot parked out of
+        the camera's view may still cast one into the image."""
+        return self.randomize and self.appearance == "strong"
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly settings (recorded in the dataset meta; the default ``opaque``
         conditions are left out, as in settings made before conditions existed)."""
