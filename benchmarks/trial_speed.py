@@ -4,10 +4,12 @@ Runs the same ``ecnn sim generate`` job (same objects, seed, scenes, grasps and 
 checkout's ``src`` and with ``--src`` (e.g. the previous main's, ``git archive``-ed into a
 folder), each in its own process, in turns (new, old, old, new, ...) so that both see the same
 machine load. Each run reports its CPU seconds (its own and its worker processes'; with one
-worker everything runs in that one process), hence trials per CPU-second, i.e. per core; and its
-wall-clock trials per second. The datasets of the first turn are compared grasp by grasp (the
-candidates must be identical): outcome agreement, the confusion table, success rates of
-antipodal and random candidates and invalid rates of each, and physics steps per trial.
+worker everything runs in that one process), hence trials per CPU-second, i.e. per core; the
+same per CPU-second of the whole process, start-up and imports included (what ``time`` reports
+for the CLI); and its wall-clock trials per second. The datasets of the first turn are compared
+grasp by grasp (the candidates must be identical): outcome agreement, the confusion table,
+success rates of antipodal and random candidates and invalid rates of each, and physics steps
+per trial.
 
     mkdir -p /tmp/old && git archive main src | tar -x -C /tmp/old    # in the project root
     .venv/bin/python benchmarks/trial_speed.py --src /tmp/old/src --robot arm --scenes 20 --turns 3
@@ -43,6 +45,8 @@ summary = generate(out, objects, int(scenes), int(grasps), seed=int(seed), robot
                    dense=int(dense), workers=int(workers), progress=False)
 kids = resource.getrusage(resource.RUSAGE_CHILDREN)
 summary["cpu_s"] = time.process_time() - cpu + kids.ru_utime + kids.ru_stime
+own = resource.getrusage(resource.RUSAGE_SELF)
+summary["process_cpu_s"] = own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 print(json.dumps(summary))
 """
 
@@ -137,6 +141,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     speed = {
         name: {
             "trials_per_cpu_s": _spread([r["grasps"] / r["cpu_s"] for r in rs]),
+            "trials_per_process_cpu_s": _spread([r["grasps"] / r["process_cpu_s"] for r in rs]),
             "trials_per_s_wall": _spread([r["trials_per_s"] for r in rs]),
             "cpu_s": _spread([r["cpu_s"] for r in rs]),
         }

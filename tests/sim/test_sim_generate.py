@@ -72,6 +72,23 @@ def test_same_seed_same_labels_with_two_workers(baseline, tmp_path):
     _assert_same(scenes, _load_all(tmp_path / "w2"))
 
 
+def test_later_jobs_reuse_the_worker_processes_and_a_dead_worker_is_replaced(baseline, tmp_path):
+    _, _, scenes = baseline
+    some = {k: scenes[k] for k in sorted(scenes)[:2]}
+    gen.generate(tmp_path / "a", OBJECTS, 2, GRASPS, seed=5, workers=2, progress=False)
+    pool = gen._POOLS[2]
+    workers = set(pool._processes)
+    gen.generate(tmp_path / "b", OBJECTS, 2, GRASPS, seed=5, workers=2, progress=False)
+    assert gen._POOLS[2] is pool and set(pool._processes) == workers  # no new spawn
+    _assert_same(some, _load_all(tmp_path / "b"))
+    os.kill(next(iter(workers)), 9)
+    with pytest.raises(gen.BrokenProcessPool):
+        gen.generate(tmp_path / "c", OBJECTS, 2, GRASPS, seed=5, workers=2, progress=False)
+    gen.generate(tmp_path / "c", OBJECTS, 2, GRASPS, seed=5, workers=2, progress=False)
+    assert gen._POOLS[2] is not pool
+    _assert_same(some, _load_all(tmp_path / "c"))
+
+
 def test_ray_tasks_give_the_multiprocessing_result(baseline, tmp_path):
     ray = pytest.importorskip("ray")
     _, _, scenes = baseline

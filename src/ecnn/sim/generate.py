@@ -30,7 +30,8 @@ import sys
 import time
 from collections import Counter
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor, as_completed, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -180,19 +181,35 @@ def _worker_init() -> None:
     os.dup2(2, 1)  # PyBullet's C code prints to stdout; keep the CLI's stdout for JSON.
 
 
+_POOLS: dict[int, ProcessPoolExecutor] = {}
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    """The pool of ``workers`` processes, started on first use and kept for this process's later
+    jobs: a spawned worker costs about a CPU-second of imports, and the demo runs four jobs."""
+    if workers not in _POOLS:
+        ctx = multiprocessing.get_context("spawn")
+        _POOLS[workers] = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init)
+    return _POOLS[workers]
+
+
 def _run_local(job: Job, indices: Sequence[int], workers: int) -> Iterator[Sample]:
     if workers == 1:
         for i in indices:
             yield simulate_scene(job, i)
         return
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init) as pool:
+    pool, futures = _pool(workers), []
+    try:
         futures = [pool.submit(simulate_scene, job, i) for i in indices]
-        try:
-            for future in as_completed(futures):
-                yield future.result()
-        finally:  # interrupted or failed: drop the scenes not started, finish the running ones
-            pool.shutdown(wait=True, cancel_futures=True)
+        for future in as_completed(futures):
+            yield future.result()
+    except BrokenProcessPool:  # a worker died: the next job starts a new pool
+        _POOLS.pop(workers, None)
+        raise
+    finally:  # interrupted or failed: drop the scenes not started, finish the running ones
+        for future in futures:
+            future.cancel()
+        wait(futures)
 
 
 def _ray_ready() -> bool:
