@@ -200,7 +200,7 @@ class PandaArm(PandaMotion):
 
     def hold(self, obj: int) -> None:
         """Hold ``hold_steps`` steps, or until fingers and object are at rest (with the arm
-        holding still, nothing is left to move it; no label changed in 960 trials measured)."""
+        holding still, nothing is left to move it; no label changed on the 320 grasps measured)."""
         for k in range(1, self.settings.hold_steps + 1):
             self._step(obj)
             if k >= MIN_CLOSE_STEPS and k % CHECK_EVERY == 0 and self._closed(obj):
