@@ -30,7 +30,8 @@ import sys
 import time
 from collections import Counter
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor, as_completed, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -108,8 +109,9 @@ def scene_rng(seed: int, index: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([seed, index]))
 
 
-def _robot(name: str, client: int) -> FloatingHand | PandaArm:
-    return PandaArm(client) if name == "arm" else FloatingHand(client)
+def _robot(name: str, client: int, visual: bool) -> FloatingHand | PandaArm:
+    """The robot ``name``; ``visual=False``: the arm without its visual meshes (never seen)."""
+    return PandaArm(client, visual=visual) if name == "arm" else FloatingHand(client)
 
 
 def simulate_scene(job: Job, index: int) -> Sample:
@@ -117,7 +119,7 @@ def simulate_scene(job: Job, index: int) -> Sample:
     rng = scene_rng(job.seed, index)
     unsettled: list[str] = []
     with SimScene(job.scene) as sim:
-        robot = _robot(job.robot, sim.client)
+        robot = _robot(job.robot, sim.client, visual=job.scene.shadows)
         while True:  # an object that never settles is replaced by another draw from the spec
             spec = job.objects[int(rng.integers(len(job.objects)))]
             try:
@@ -179,19 +181,35 @@ def _worker_init() -> None:
     os.dup2(2, 1)  # PyBullet's C code prints to stdout; keep the CLI's stdout for JSON.
 
 
+_POOLS: dict[int, ProcessPoolExecutor] = {}
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    """The pool of ``workers`` processes, started on first use and kept for this process's later
+    jobs: a spawned worker costs about a CPU-second of imports, and the demo runs four jobs."""
+    if workers not in _POOLS:
+        ctx = multiprocessing.get_context("spawn")
+        _POOLS[workers] = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init)
+    return _POOLS[workers]
+
+
 def _run_local(job: Job, indices: Sequence[int], workers: int) -> Iterator[Sample]:
     if workers == 1:
         for i in indices:
             yield simulate_scene(job, i)
         return
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init) as pool:
+    pool, futures = _pool(workers), []
+    try:
         futures = [pool.submit(simulate_scene, job, i) for i in indices]
-        try:
-            for future in as_completed(futures):
-                yield future.result()
-        finally:  # interrupted or failed: drop the scenes not started, finish the running ones
-            pool.shutdown(wait=True, cancel_futures=True)
+        for future in as_completed(futures):
+            yield future.result()
+    except BrokenProcessPool:  # a worker died: the next job starts a new pool
+        _POOLS.pop(workers, None)
+        raise
+    finally:  # interrupted or failed: drop the scenes not started, finish the running ones
+        for future in futures:
+            future.cancel()
+        wait(futures)
 
 
 def _ray_ready() -> bool:
