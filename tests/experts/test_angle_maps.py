@@ -38,3 +38,26 @@ def test_angle_readout_reads_the_bin_of_the_candidate():
     assert q[0] == pytest.approx(0.9) and q[1] == 0 and q[2] == pytest.approx(0.45)
     top = readout.peaks(maps, 1)
     assert len(top) == 1 and abs(top.angle[0] - centres[5]) < 1e-6 and top.u[0] == 30
+
+
+def test_maps_are_the_smoothed_sigmoid_and_leave_the_outputs_alone():
+    """Post-processing in place on its own copy: the same maps as the plain formula, and the
+    network's (channels-last) outputs untouched."""
+    import torch
+
+    from ecnn.experts.maps import gaussian
+
+    rng = np.random.default_rng(0)
+    out = torch.from_numpy(rng.normal(0, 3, (1, 32, 40, 40)).astype(np.float32))
+    out = out.contiguous(memory_format=torch.channels_last)
+    before = out.clone()
+    readout = AngleReadout(bins=16)
+    t = ImageTransform(0, 0, 40, 40)
+    maps = readout.maps((out[:, :16], out[:, 16:]), [t])[0]
+    assert torch.equal(out, before)
+    logits, widths = out[0, :16].numpy(), out[0, 16:].numpy()
+    q = gaussian(np.ascontiguousarray((1.0 / (1.0 + np.exp(-logits))).transpose(1, 2, 0)), 2.0)
+    w = gaussian(np.ascontiguousarray(widths.transpose(1, 2, 0)), 1.0)
+    assert np.array_equal(maps.bins, np.clip(q.transpose(2, 0, 1), 0.0, 1.0))
+    assert np.array_equal(maps.widths, np.maximum(w.transpose(2, 0, 1) * 150.0, 1.0))
+    assert maps.bins.dtype == maps.widths.dtype == np.float32

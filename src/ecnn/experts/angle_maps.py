@@ -109,20 +109,18 @@ class AngleReadout(MapsReadout):
     ) -> list[AngleMaps]:
         """Post-process ``(logits, widths)`` outputs ``(B, K, S, S)``, one per transform."""
         logits, widths = (o.float().numpy() for o in outputs[:2])
-        quality = 1.0 / (1.0 + np.exp(-logits))
+        quality = np.negative(logits)  # the sigmoid, in place on one float32 copy
+        np.exp(quality, out=quality)
+        quality += 1.0
+        np.divide(1.0, quality, out=quality)
         result = []
         for i, t in enumerate(transforms):
             q = gaussian(np.ascontiguousarray(quality[i].transpose(1, 2, 0)), self.quality_sigma)
             w = gaussian(np.ascontiguousarray(widths[i].transpose(1, 2, 0)), self.width_sigma)
             q = q.reshape(*q.shape[:2], -1).transpose(2, 0, 1)
-            w = w.reshape(*w.shape[:2], -1).transpose(2, 0, 1) * self.width_scale
-            result.append(
-                AngleMaps(
-                    np.clip(q, 0.0, 1.0).astype(np.float32),
-                    np.maximum(w, 1.0).astype(np.float32),
-                    t,
-                )
-            )
+            w = np.multiply(w.reshape(*w.shape[:2], -1).transpose(2, 0, 1), self.width_scale)
+            bins = np.clip(q, 0.0, 1.0, out=q).astype(np.float32, copy=False)
+            result.append(AngleMaps(bins, np.maximum(w, 1.0, out=w), t))
         return result
 
     def read(self, maps: AngleMaps, grasps: GraspBatch) -> np.ndarray:

@@ -7,6 +7,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ecnn.experts.heads import add_heads, apply_heads
+from ecnn.experts.layers import ConvTranspose2d
 
 
 class GGCNN(nn.Module):
@@ -25,9 +26,9 @@ class GGCNN(nn.Module):
         self.conv1 = nn.Conv2d(in_channels, 32, 9, stride=3, padding=3)
         self.conv2 = nn.Conv2d(32, 16, 5, stride=2, padding=2)
         self.conv3 = nn.Conv2d(16, 8, 3, stride=2, padding=1)
-        self.convt1 = nn.ConvTranspose2d(8, 8, 3, stride=2, padding=1, output_padding=1)
-        self.convt2 = nn.ConvTranspose2d(8, 16, 5, stride=2, padding=2, output_padding=1)
-        self.convt3 = nn.ConvTranspose2d(16, 32, 9, stride=3, padding=3, output_padding=1)
+        self.convt1 = ConvTranspose2d(8, 8, 3, stride=2, padding=1, output_padding=1)
+        self.convt2 = ConvTranspose2d(8, 16, 5, stride=2, padding=2, output_padding=1)
+        self.convt3 = ConvTranspose2d(16, 32, 9, stride=3, padding=3, output_padding=1)
         add_heads(self, 32, bins)
         for m in self.modules():
             if isinstance(m, nn.Conv2d | nn.ConvTranspose2d):

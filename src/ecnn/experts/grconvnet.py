@@ -7,6 +7,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ecnn.experts.heads import HEADS, add_heads, apply_heads
+from ecnn.experts.layers import ConvTranspose2d
 
 
 class ResidualBlock(nn.Module):
@@ -58,11 +59,11 @@ class GRConvNet(nn.Module):
         self.res3 = ResidualBlock(4 * c)
         self.res4 = ResidualBlock(4 * c)
         self.res5 = ResidualBlock(4 * c)
-        self.conv4 = nn.ConvTranspose2d(4 * c, 2 * c, 4, stride=2, padding=1, output_padding=1)
+        self.conv4 = ConvTranspose2d(4 * c, 2 * c, 4, stride=2, padding=1, output_padding=1)
         self.bn4 = nn.BatchNorm2d(2 * c)
-        self.conv5 = nn.ConvTranspose2d(2 * c, c, 4, stride=2, padding=2, output_padding=1)
+        self.conv5 = ConvTranspose2d(2 * c, c, 4, stride=2, padding=2, output_padding=1)
         self.bn5 = nn.BatchNorm2d(c)
-        self.conv6 = nn.ConvTranspose2d(c, c, 9, stride=1, padding=4)
+        self.conv6 = ConvTranspose2d(c, c, 9, stride=1, padding=4)
         add_heads(self, c, bins)
         self.dropout = nn.Dropout(p=dropout)
         for m in self.modules():
