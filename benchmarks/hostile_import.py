@@ -36,6 +36,7 @@ import torch
 from torch import nn
 
 from ecnn.experts.grconvnet import GRConvNet, ResidualBlock
+from ecnn.experts.layers import ConvTranspose2d
 from ecnn.experts.torchfile import MAGIC_NUMBER, PROTOCOL_VERSION
 
 PUBLISHED = (
@@ -49,6 +50,7 @@ STORAGE_NAMES = {torch.float32: "FloatStorage", torch.int64: "LongStorage"}
 CLASS_NAMES = {
     GRConvNet: "inference.models.grconvnet3.GenerativeResnet",
     ResidualBlock: "inference.models.grconvnet3.ResidualBlock",
+    ConvTranspose2d: "torch.nn.modules.conv.ConvTranspose2d",  # ours adds its bias afterwards
 }
 
 

@@ -53,3 +53,30 @@ def test_state_dict_round_trip_into_plain_layout():
     other.load_state_dict(net.state_dict())
     for k, v in net.state_dict().items():
         assert torch.equal(v, other.state_dict()[k])
+
+
+def _reference(net: GGCNN, x: torch.Tensor) -> torch.Tensor:
+    """The published forward pass: torch's own layers, ReLUs out of place."""
+    for name in ("conv1", "conv2", "conv3"):
+        c = getattr(net, name)
+        x = F.relu(F.conv2d(x, c.weight, c.bias, c.stride, c.padding))
+    for name in ("convt1", "convt2", "convt3"):
+        c = getattr(net, name)
+        x = F.relu(F.conv_transpose2d(x, c.weight, c.bias, c.stride, c.padding, c.output_padding))
+    return F.conv2d(x, net.bins_output.weight, net.bins_output.bias)
+
+
+def test_in_place_layers_give_the_published_forward_and_gradients():
+    torch.manual_seed(0)
+    net = GGCNN(bins=16).eval()
+    x = torch.randn(2, 1, 300, 300)
+    with torch.inference_mode():
+        out = torch.cat(net(x), dim=1)
+        assert torch.equal(out, _reference(net, x.contiguous(memory_format=torch.channels_last)))
+    net.train()
+    torch.cat(net(x), dim=1).square().mean().backward()
+    ours = [p.grad.clone() for p in net.parameters()]
+    net.zero_grad()
+    _reference(net, x).square().mean().backward()
+    for a, b in zip(ours, (p.grad for p in net.parameters()), strict=True):
+        assert torch.allclose(a, b, rtol=1e-4, atol=1e-6)

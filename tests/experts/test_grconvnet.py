@@ -69,3 +69,14 @@ def test_dropout_only_in_training():
     with torch.no_grad():
         c = net(x)
     assert not torch.equal(a[0], c[0])
+
+
+def test_in_place_relus_train():
+    """The in-place ReLUs and bias-after transposed convolutions leave training intact."""
+    torch.manual_seed(0)
+    net = GRConvNet(bins=16).train()
+    x = torch.randn(2, 4, 64, 64)
+    sum(o.square().mean() for o in net(x)).backward()
+    grads = [p.grad for p in net.parameters()]
+    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+    assert net.conv6.bias.grad.abs().sum() > 0 and net.conv1.weight.grad.abs().sum() > 0

@@ -191,3 +191,34 @@ def test_place_grasps_puts_the_tip_below_the_top_and_above_the_floor():
     assert placed.depth[0] == pytest.approx(0.565)
     assert placed.depth[1] <= 0.55 - FLOOR_MARGIN + 1e-9
     assert np.array_equal(placed.data[:, [0, 1, 3, 4]], g.data[:, [0, 1, 3, 4]])
+
+
+def test_pairs_are_the_friction_cone_test_of_the_norm_and_dot_products():
+    """The per-coordinate pair test picks the same partners as the plain vector formula."""
+    from ecnn.sim.sampler import _pairs
+
+    rng = np.random.default_rng(3)
+    points = rng.uniform(0, 200, (900, 2)).round()
+    angle = rng.uniform(-np.pi, np.pi, 900)
+    normals = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    ppm = rng.uniform(900, 1100, 900)
+
+    def reference(count, cos_cone, max_contact, rng):
+        i = rng.integers(len(points), size=count)
+        diff = points[None, :, :] - points[i, None, :]
+        dist = np.linalg.norm(diff, axis=2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ax = diff / dist[:, :, None]
+        first = -np.einsum("bk,bek->be", normals[i], ax)
+        second = np.einsum("ek,bek->be", normals, ax)
+        ok = (dist >= 2) & (dist <= max_contact * ppm[i, None])
+        ok &= (first >= cos_cone) & (second >= cos_cone)
+        score = np.where(ok, rng.random(ok.shape), -1.0)
+        j = np.argmax(score, axis=1)
+        keep = score[np.arange(count), j] >= 0
+        return i[keep], j[keep]
+
+    got = _pairs(points, normals, ppm, 256, 0.7, 0.07, np.random.default_rng(5))
+    want = reference(256, 0.7, 0.07, np.random.default_rng(5))
+    assert len(got[0]) > 50
+    assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))

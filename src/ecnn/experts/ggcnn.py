@@ -17,7 +17,7 @@ class GGCNN(nn.Module):
     channel, maps ``(pos, cos 2θ, sin 2θ, width)``) with its state-dict key names, so published
     GG-CNN weights load as they are. With ``bins`` K the same trunk ends in the angle-resolved
     head (:mod:`ecnn.experts.heads`). Weights and activations are kept channels-last and the
-    four heads run fused (2-3x faster on CPU, same numbers).
+    four heads run fused, the ReLUs in place (2-3x faster on CPU, same numbers).
     """
 
     def __init__(self, in_channels: int = 1, bins: int | None = None):
@@ -38,10 +38,10 @@ class GGCNN(nn.Module):
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """Grasp maps of images ``(B, C, H, W)`` (see :func:`~ecnn.experts.heads.apply_heads`)."""
         x = x.contiguous(memory_format=torch.channels_last)
-        x = F.relu(self.conv1(x))
-        x = F.relu(self.conv2(x))
-        x = F.relu(self.conv3(x))
-        x = F.relu(self.convt1(x))
-        x = F.relu(self.convt2(x))
-        x = F.relu(self.convt3(x))
+        x = F.relu(self.conv1(x), inplace=True)
+        x = F.relu(self.conv2(x), inplace=True)
+        x = F.relu(self.conv3(x), inplace=True)
+        x = F.relu(self.convt1(x), inplace=True)
+        x = F.relu(self.convt2(x), inplace=True)
+        x = F.relu(self.convt3(x), inplace=True)
         return apply_heads(self, x, self.bins)

@@ -22,7 +22,7 @@ class ResidualBlock(nn.Module):
 
     def forward(self, x_in: torch.Tensor) -> torch.Tensor:
         """``x_in`` plus the block's residual."""
-        x = F.relu(self.bn1(self.conv1(x_in)))
+        x = F.relu(self.bn1(self.conv1(x_in)), inplace=True)
         return self.bn2(self.conv2(x)) + x_in
 
 
@@ -34,7 +34,8 @@ class GRConvNet(nn.Module):
     With ``bins`` None the heads are the published ``(pos, cos 2θ, sin 2θ, width)`` ones and the
     state-dict keys are the published ones; with ``bins`` K the published trunk ends in the
     angle-resolved head (:mod:`ecnn.experts.heads`). Weights and activations are kept
-    channels-last and the four heads run fused in eval mode (faster on CPU, same numbers).
+    channels-last, the four heads run fused in eval mode and the ReLUs in place (faster on CPU,
+    same numbers).
     """
 
     def __init__(
@@ -73,12 +74,13 @@ class GRConvNet(nn.Module):
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """Grasp maps of images ``(B, C, H, W)`` (see :func:`~ecnn.experts.heads.apply_heads`)."""
-        x = F.relu(self.bn1(self.conv1(x.contiguous(memory_format=torch.channels_last))))
-        x = F.relu(self.bn2(self.conv2(x)))
-        x = F.relu(self.bn3(self.conv3(x)))
+        x = x.contiguous(memory_format=torch.channels_last)
+        x = F.relu(self.bn1(self.conv1(x)), inplace=True)
+        x = F.relu(self.bn2(self.conv2(x)), inplace=True)
+        x = F.relu(self.bn3(self.conv3(x)), inplace=True)
         x = self.res5(self.res4(self.res3(self.res2(self.res1(x)))))
-        x = F.relu(self.bn4(self.conv4(x)))
-        x = F.relu(self.bn5(self.conv5(x)))
+        x = F.relu(self.bn4(self.conv4(x)), inplace=True)
+        x = F.relu(self.bn5(self.conv5(x)), inplace=True)
         x = self.conv6(x)
         if self.training and self.p_dropout > 0:
             if self.bins is not None:

@@ -23,4 +23,4 @@ class ConvTranspose2d(nn.ConvTranspose2d):
             x, self.weight, None, self.stride, self.padding, self.output_padding,
             self.groups, self.dilation,
         )  # fmt: skip
-        return out if self.bias is None else out + self.bias.view(1, -1, 1, 1)
+        return out if self.bias is None else out.add_(self.bias.view(1, -1, 1, 1))

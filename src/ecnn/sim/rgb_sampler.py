@@ -22,6 +22,7 @@ from scipy import ndimage
 from ecnn.camera import Camera
 from ecnn.grasp import GraspBatch
 from ecnn.sim.analytic import FRICTION, PANDA, Gripper, check_depth, pixels_per_metre
+from ecnn.sim.morphology import binary_dilation, binary_opening
 from ecnn.sim.sampler import _MAX_EDGES, _PAIR_BATCH, _pairs, place_grasps, sample_grasps
 from ecnn.sim.sensors import luminance
 
@@ -80,7 +81,7 @@ def rgb_edge_grasps(
     points, normals = colour_edges(rgb)
     for region, reach in ((mask, 3), (focus, FOCUS_PX)):
         if region is not None and len(points):
-            near = ndimage.binary_dilation(np.asarray(region, bool), iterations=reach)
+            near = binary_dilation(region, reach)
             keep = near[points[:, 1].astype(int), points[:, 0].astype(int)]
             points, normals = points[keep], normals[keep]
     if len(points) > _MAX_EDGES // 2:
@@ -126,7 +127,7 @@ def sample_with_rgb(
     :data:`RGB_EDGE`) near the surfaces without a depth reading (``focus``, opened by
     :data:`FOCUS_OPEN`; None: none)."""
     grasps, codes = sample_grasps(depth, camera, n, rng, mask, antipodal_fraction)
-    blind = None if focus is None else ndimage.binary_opening(focus, iterations=FOCUS_OPEN)
+    blind = None if focus is None else binary_opening(focus, FOCUS_OPEN)
     if blind is None or not blind.any():
         more = GraspBatch.empty()
     else:

@@ -27,6 +27,7 @@ from ecnn.sim.analytic import (
     pixels_per_metre,
     sample_image,
 )
+from ecnn.sim.morphology import binary_dilation
 
 ANTIPODAL, RANDOM = 0, 1
 """Sampler codes returned per grasp."""
@@ -85,12 +86,15 @@ def _pairs(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Indices (i, j) of ``count`` random first points each with one random antipodal partner."""
     i = rng.integers(len(points), size=count)
-    diff = points[None, :, :] - points[i, None, :]
-    dist = np.linalg.norm(diff, axis=2)
+    # (count, E) arrays per coordinate: the same arithmetic as a norm and two dot products over
+    # (count, E, 2) arrays, bit for bit, without the strided third axis (half the time)
+    du = points[None, :, 0] - points[i, None, 0]
+    dv = points[None, :, 1] - points[i, None, 1]
+    dist = np.sqrt(du * du + dv * dv)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ax = diff / dist[:, :, None]
-    first = -np.einsum("bk,bek->be", normals[i], ax)
-    second = np.einsum("ek,bek->be", normals, ax)
+        au, av = du / dist, dv / dist
+    first = -(normals[i, 0, None] * au + normals[i, 1, None] * av)
+    second = normals[None, :, 0] * au + normals[None, :, 1] * av
     ok = (
         (dist >= 2.0)
         & (dist <= max_contact * ppm[i, None])
@@ -114,7 +118,7 @@ def _edge_points(
     mag = np.hypot(gu, gv)
     edges = mag > EDGE_GRADIENT
     if mask is not None:
-        edges &= ndimage.binary_dilation(np.asarray(mask, bool), iterations=3)
+        edges &= binary_dilation(mask, 3)
     rows, cols = np.nonzero(edges)
     if len(rows) > _MAX_EDGES:
         pick = np.sort(rng.choice(len(rows), _MAX_EDGES, replace=False))
