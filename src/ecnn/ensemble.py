@@ -27,7 +27,7 @@ import torch
 
 from ecnn.data.sample import Sample
 from ecnn.errors import ConfigError, FormatError, WeightsError
-from ecnn.experts.adapters import fill_invalid_depth, select_channels
+from ecnn.experts.adapters import fill_invalid_depth, select_channels, valid_depth
 from ecnn.experts.base import Expert, GenerativeExpert
 from ecnn.experts.registry import (
     DEFAULT_WEIGHTS,
@@ -160,7 +160,7 @@ class Ensemble:
         depth = observation.depth
         if not self._fill_once or depth.ndim != 2 or depth.size == 0:
             return observation
-        if np.isfinite(depth).all() and (depth > 0).all():
+        if valid_depth(depth):
             return observation
         filled = fill_invalid_depth(depth, "inpaint", observation.scene_id)
         return observation.replace(depth=filled)

@@ -43,6 +43,7 @@ __all__ = [
     "normalise_rgb",
     "rotated_crops",
     "select_channels",
+    "valid_depth",
 ]
 
 CHANNELS = {"depth": 1, "rgb": 3, "rgbd": 4}
@@ -65,11 +66,19 @@ class NetworkInput:
     context: list[Any] = field(default_factory=list)
 
 
+def valid_depth(depth: np.ndarray) -> bool:
+    """Whether every pixel of a non-empty depth image is finite and positive."""
+    d = np.asarray(depth)
+    return bool(d.size) and bool(d.min() > 0) and bool(np.isfinite(d.max()))  # NaN: min is NaN
+
+
 def fill_invalid_depth(depth: np.ndarray, policy: str = "inpaint", source: str = "") -> np.ndarray:
     """``depth`` as float32 with NaN/inf/non-positive pixels inpainted, or an ImageError."""
     if policy not in INVALID_DEPTH:
         raise ConfigError(f"invalid_depth must be one of {INVALID_DEPTH}, got {policy!r}")
     d = np.asarray(depth, dtype=np.float32)
+    if valid_depth(d):
+        return d
     bad = ~np.isfinite(d) | (d <= 0)
     if not bad.any():
         return d

@@ -12,7 +12,7 @@ class GQCNN(nn.Module):
 
     Image stream (valid padding): conv 9x9x16, conv 5x5x16, pool 2, conv 5x5x16, conv 5x5x16,
     pool 2, fc 128; pose stream: fc 16; merged: fc 128, fc 2 (logits of failure, success).
-    Weights and activations are kept channels-last (about 2x faster on CPU).
+    Weights and activations are kept channels-last (about 2x faster on CPU), ReLUs in place.
     """
 
     def __init__(self, crop: int = 96):
@@ -33,11 +33,11 @@ class GQCNN(nn.Module):
 
     def forward(self, image: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
         """Logits ``(B, 2)`` of crops ``(B, 1, crop, crop)`` and gripper depths ``(B, 1)``."""
-        x = F.relu(self.conv1_1(image.contiguous(memory_format=torch.channels_last)))
-        x = F.max_pool2d(F.relu(self.conv1_2(x)), 2)
-        x = F.relu(self.conv2_1(x))
-        x = F.max_pool2d(F.relu(self.conv2_2(x)), 2)
-        x = F.relu(self.fc3(x.flatten(1)))
-        p = F.relu(self.pc1(pose))
-        x = F.relu(self.fc4(torch.cat([x, p], dim=1)))
+        x = F.relu(self.conv1_1(image.contiguous(memory_format=torch.channels_last)), True)
+        x = F.max_pool2d(F.relu(self.conv1_2(x), True), 2)
+        x = F.relu(self.conv2_1(x), True)
+        x = F.max_pool2d(F.relu(self.conv2_2(x), True), 2)
+        x = F.relu(self.fc3(x.flatten(1)), True)
+        p = F.relu(self.pc1(pose), True)
+        x = F.relu(self.fc4(torch.cat([x, p], dim=1)), True)
         return self.fc5(x)
