@@ -88,6 +88,27 @@ def test_a_sampler_function_runs_in_the_pool_with_the_same_result(experts, scene
     assert np.array_equal(given_score.weights, lazy_score.weights)
 
 
+def test_the_sampler_is_the_first_unit(experts, scene):
+    """On one worker the candidates come before the maps: the chunks that wait for them are
+    then queued while the maps run, and no worker idles."""
+    ens = Ensemble(experts, create_gate("grasp-image", 2), workers=1)
+    order = []
+    hook = experts[0].module.register_forward_hook(lambda *a: order.append("maps"))
+
+    def sample():
+        order.append("sample")
+        return scene.grasps
+
+    try:
+        for _ in range(2):  # the second call orders its units by the first call's costs
+            order.clear()
+            ens.propose(scene, sample, k=3)
+            assert order == ["sample", "maps"]
+    finally:
+        hook.remove()
+        ens.close()
+
+
 def test_combine_from_given_qualities_and_stacking(experts, scene):
     rng = np.random.default_rng(0)
     q = rng.uniform(0, 1, (12, 2))

@@ -176,8 +176,8 @@ class Ensemble:
         """Every expert's quality on ``candidates`` plus ``k`` proposals per generative expert,
         and (with ``gate``, for a gate that looks at the input) the gate's weights on them.
 
-        First units: the generative experts' maps and proposals, and, where ``candidates`` is a
-        function (a sampler), the candidates beside them. As soon as the candidates are known,
+        First units: where ``candidates`` is a function (a sampler), the candidates, then the
+        generative experts' maps and proposals beside them. As soon as the candidates are known,
         the classifiers and the gate score them in chunks, queued behind the maps; the
         generative experts read the candidates off their maps. Last: the proposals.
         """
@@ -208,8 +208,11 @@ class Ensemble:
             e, m = self.experts[i], maps[i]
             return e.read_out(m, proposals) if m is not None else e.score(obs, proposals)
 
-        first = [(i, None) for i in generative] + ([(SAMPLER, None)] if lazy else [])
-        first = self._units.order(first)
+        # the sampler first: the classifiers' and the gate's chunks wait for its candidates,
+        # so a worker that finishes its maps finds them queued instead of idling
+        first = ([(SAMPLER, None)] if lazy else []) + self._units.order(
+            [(i, None) for i in generative]
+        )
         started = dict(zip(first, self._units.submit(maps_of, first), strict=True))
         cands: GraspBatch = started[SAMPLER, None].result() if lazy else candidates  # type: ignore[assignment]
         jobs = self._jobs(len(cands), gate)
