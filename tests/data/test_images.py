@@ -14,6 +14,7 @@ from ecnn.data.images import (
     depth_png_bytes,
     read_depth,
     read_rgb,
+    valid_depth,
     write_depth_png,
     write_depth_tiff,
     write_png,
@@ -102,3 +103,19 @@ def test_rgb_png_and_jpeg(tmp_path):
 def test_depth_png_refuses_what_does_not_fit():
     with pytest.raises(ImageError, match="16 bits"):
         depth_png_bytes(np.full((2, 2), 70.0))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, 0.0, -0.2])
+def test_valid_depth_finds_any_bad_pixel(bad):
+    depth = np.full((30, 40), 0.6, np.float32)
+    assert valid_depth(depth) and valid_depth(depth.astype(np.float64))
+    depth[17, 3] = bad
+    assert not valid_depth(depth)
+    depth[17, 3] = 0.6
+    assert valid_depth(depth)
+
+
+def test_valid_depth_of_empty_and_integer_images():
+    assert not valid_depth(np.zeros((0, 5), np.float32))
+    assert valid_depth(np.full((4, 4), 600, np.uint16))
+    assert not valid_depth(np.zeros((4, 4), np.uint16))

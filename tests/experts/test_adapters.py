@@ -17,7 +17,6 @@ from ecnn.experts.adapters import (
     normalise_depth,
     rotated_crops,
     select_channels,
-    valid_depth,
 )
 from ecnn.experts.maps import GraspMaps, MapReadout
 from ecnn.grasp import GraspBatch
@@ -250,21 +249,9 @@ def test_roi_adapter_frames_the_object_and_maps_back():
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, 0.0, -0.2])
-def test_valid_depth_finds_any_bad_pixel(bad):
-    depth = np.full((30, 40), 0.6, np.float32)
-    assert valid_depth(depth) and valid_depth(depth.astype(np.float64))
-    depth[17, 3] = bad
-    assert not valid_depth(depth)
-    filled = fill_invalid_depth(depth)
-    assert filled is not depth and valid_depth(filled)
-
-
-def test_valid_depth_of_empty_and_integer_images():
-    assert not valid_depth(np.zeros((0, 5), np.float32))
-    assert valid_depth(np.full((4, 4), 600, np.uint16))
-    assert not valid_depth(np.zeros((4, 4), np.uint16))
-
-
-def test_fill_returns_a_valid_float32_image_as_it_is():
+def test_fill_returns_a_valid_float32_image_as_it_is_and_fills_any_bad_pixel(bad):
     depth = np.full((10, 10), 0.5, np.float32)
     assert fill_invalid_depth(depth) is depth
+    depth[3, 7] = bad
+    filled = fill_invalid_depth(depth)
+    assert filled is not depth and np.isfinite(filled).all() and (filled > 0).all()

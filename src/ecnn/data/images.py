@@ -134,6 +134,13 @@ def read_depth(
     return depth
 
 
+def valid_depth(depth: np.ndarray) -> bool:
+    """Whether every pixel of a non-empty depth image is finite and positive (one pass each for
+    the minimum and the maximum, instead of masks: a NaN makes the minimum NaN)."""
+    d = np.asarray(depth)
+    return bool(d.size) and bool(d.min() > 0) and bool(np.isfinite(d.max()))
+
+
 def fill_holes(depth: np.ndarray, holes: np.ndarray) -> np.ndarray:
     """Fill the ``holes`` (bool mask) of a depth map by inpainting (as GG-CNN does).
 

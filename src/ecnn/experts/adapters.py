@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from ecnn.data import transforms
-from ecnn.data.images import fill_holes
+from ecnn.data.images import fill_holes, valid_depth
 from ecnn.data.sample import Sample
 from ecnn.errors import ConfigError, ImageError
 from ecnn.experts import views
@@ -64,12 +64,6 @@ class NetworkInput:
 
     tensors: tuple[torch.Tensor, ...]
     context: list[Any] = field(default_factory=list)
-
-
-def valid_depth(depth: np.ndarray) -> bool:
-    """Whether every pixel of a non-empty depth image is finite and positive."""
-    d = np.asarray(depth)
-    return bool(d.size) and bool(d.min() > 0) and bool(np.isfinite(d.max()))  # NaN: min is NaN
 
 
 def fill_invalid_depth(depth: np.ndarray, policy: str = "inpaint", source: str = "") -> np.ndarray:

@@ -27,6 +27,7 @@ import numpy as np
 from scipy import ndimage
 
 from ecnn.camera import Camera
+from ecnn.data.images import valid_depth
 from ecnn.errors import ConfigError, ImageError
 from ecnn.grasp import GraspBatch
 
@@ -78,8 +79,8 @@ def check_depth(depth: np.ndarray, camera: Camera, name: str = "depth") -> np.nd
     if not np.issubdtype(arr.dtype, np.number):
         raise ImageError(f"argument {name!r}: must be numeric metres, got dtype {arr.dtype}")
     arr = arr.astype(np.float64)
-    bad = ~np.isfinite(arr) | (arr <= 0)
-    if bad.any():
+    if arr.size and not valid_depth(arr):
+        bad = ~np.isfinite(arr) | (arr <= 0)
         raise ImageError(
             f"argument {name!r}: {int(bad.sum())} NaN, inf or non-positive pixels "
             "(fill sensor holes before sampling or labelling)"
