@@ -61,3 +61,16 @@ def test_maps_are_the_smoothed_sigmoid_and_leave_the_outputs_alone():
     assert np.array_equal(maps.bins, np.clip(q.transpose(2, 0, 1), 0.0, 1.0))
     assert np.array_equal(maps.widths, np.maximum(w.transpose(2, 0, 1) * 150.0, 1.0))
     assert maps.bins.dtype == maps.widths.dtype == np.float32
+
+
+@pytest.mark.parametrize("pixel_major", [False, True])
+def test_quality_is_the_best_bin_of_each_pixel(pixel_major):
+    rng = np.random.default_rng(2)
+    bins = rng.random((16, 30, 30)).astype(np.float32)
+    if pixel_major:  # the layout post-processing gives: bins innermost in memory
+        bins = np.ascontiguousarray(bins.transpose(1, 2, 0)).transpose(2, 0, 1)
+    before = bins.copy()
+    maps = AngleMaps(bins, np.ones_like(bins), ImageTransform(0, 0, 30, 30))
+    assert np.array_equal(maps.quality, bins.max(axis=0))
+    assert np.array_equal(maps.quality, np.take_along_axis(bins, maps.best_bin[None], 0)[0])
+    assert np.array_equal(maps.bins, before)  # not modified
