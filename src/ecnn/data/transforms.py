@@ -161,10 +161,11 @@ def foreground(depth: np.ndarray, height: float = FOREGROUND_HEIGHT_M) -> np.nda
     vv, uu = np.mgrid[0:h:2, 0:w:2]
     z = d[0:h:2, 0:w:2]
     ok = np.isfinite(z) & (z > 0)
-    if ok.sum() < 3:
+    count = int(np.count_nonzero(ok))
+    if count < 3:
         return np.zeros((h, w), dtype=bool)
-    a = np.stack([uu[ok], vv[ok], np.ones(int(ok.sum()))], axis=1).astype(np.float64)
-    b, keep = z[ok], np.ones(int(ok.sum()), dtype=bool)
+    a = np.stack([uu[ok], vv[ok], np.ones(count)], axis=1).astype(np.float64)
+    b, keep = z[ok], np.ones(count, dtype=bool)
     for _ in range(4):
         coef = np.linalg.lstsq(a[keep], b[keep], rcond=None)[0]
         residual = b - a @ coef
@@ -172,8 +173,7 @@ def foreground(depth: np.ndarray, height: float = FOREGROUND_HEIGHT_M) -> np.nda
         if near.sum() < 3 or (near == keep).all():
             break
         keep = near
-    rows, cols = np.mgrid[0:h, 0:w]
-    plane = coef[0] * cols + coef[1] * rows + coef[2]
+    plane = coef[0] * np.arange(w)[None, :] + coef[1] * np.arange(h)[:, None] + coef[2]
     with np.errstate(invalid="ignore"):
         mask = (d > 0) & (d < plane - height)
     mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
