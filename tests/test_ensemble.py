@@ -88,6 +88,25 @@ def test_a_sampler_function_runs_in_the_pool_with_the_same_result(experts, scene
     assert np.array_equal(given_score.weights, lazy_score.weights)
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_proposals_are_scored_as_any_candidate(experts, scene, workers):
+    """The proposals' units, queued behind the candidates' chunks, give what scoring the same
+    grasps directly gives."""
+    torch.manual_seed(4)
+    gate = create_gate("grasp-image", 2)
+    torch.nn.init.normal_(gate.head[1].weight)
+    ens = Ensemble(experts, gate, workers=workers)
+    try:
+        grasps, ranked = ens.propose(scene, scene.grasps, k=3)
+        assert len(grasps) > len(scene.grasps)  # some proposals
+        again = ens.score(scene, grasps)
+    finally:
+        ens.close()
+    assert np.allclose(again.experts, ranked.experts, rtol=1e-5, atol=1e-6)
+    assert np.allclose(again.weights, ranked.weights, rtol=1e-5, atol=1e-6)
+    assert np.allclose(again.quality, ranked.quality, rtol=1e-5, atol=1e-6)
+
+
 def test_the_sampler_is_the_first_unit(experts, scene):
     """On one worker the candidates come before the maps: the chunks that wait for them are
     then queued while the maps run, and no worker idles."""

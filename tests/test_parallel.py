@@ -44,8 +44,9 @@ def test_workers_run_on_their_own_thread_count_and_leave_the_callers_alone():
     threads = 1 if before > 1 else 2
     pool = UnitPool(workers=2, threads=threads)
     try:
-        seen = pool.map(
-            lambda _: (threading.current_thread().name, torch.get_num_threads()), range(8)
+        seen = pool.run(
+            lambda _: (threading.current_thread().name, torch.get_num_threads()),
+            [(k, None) for k in range(8)],
         )
         assert {count for _, count in seen} == {threads}
         assert all(name.startswith("ecnn-expert") for name, _ in seen)
@@ -55,5 +56,18 @@ def test_workers_run_on_their_own_thread_count_and_leave_the_callers_alone():
         t.start()
         t.join()
         assert out == [before]  # new threads still start with the caller's count
+    finally:
+        pool.close()
+
+
+def test_units_submitted_without_learning_leave_the_costs_alone():
+    pool = UnitPool(workers=2, threads=1)
+    try:
+        units = [(0, slice(0, 4)), (1, None)]
+        futures = pool.submit(lambda u: u[0], units, learn=False)
+        assert [f.result() for f in futures] == [0, 1]
+        assert all(pool.expected(u) == float("inf") for u in units)  # nothing measured
+        pool.run(lambda u: u[0], units)
+        assert all(pool.expected(u) < float("inf") for u in units)
     finally:
         pool.close()

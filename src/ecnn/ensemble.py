@@ -179,7 +179,8 @@ class Ensemble:
         First units: where ``candidates`` is a function (a sampler), the candidates, then the
         generative experts' maps and proposals beside them. As soon as the candidates are known,
         the classifiers and the gate score them in chunks, queued behind the maps; the
-        generative experts read the candidates off their maps. Last: the proposals.
+        generative experts read the candidates off their maps. Once the maps are in, the
+        proposals are placed and their units queued behind the chunks.
         """
         obs = self._shared(observation)
         n = len(self.experts)
@@ -202,11 +203,11 @@ class Ensemble:
                 return self._weights(obs, grasps, channels=channels)
             return self.experts[i].score(obs, grasps)
 
-        def second(i: int) -> Any:
+        def on_proposals(job: Unit) -> Any:
+            i = job[0]
             if i == n:
                 return self._weights(obs, proposals, channels=channels)
-            e, m = self.experts[i], maps[i]
-            return e.read_out(m, proposals) if m is not None else e.score(obs, proposals)
+            return self.experts[i].score(obs, proposals)
 
         # the sampler first: the classifiers' and the gate's chunks wait for its candidates,
         # so a worker that finishes its maps finds them queued instead of idling
@@ -223,18 +224,30 @@ class Ensemble:
         for i in generative:
             maps[i], props[i] = started[i, None].result()
             pieces[i].append((0, self.experts[i].read_out(maps[i], cands)))
+        proposals = GraspBatch.concat(props)
+        if place is not None:
+            proposals = place(proposals)
+        # the proposals' units queue behind the candidates' chunks: no worker waits for the
+        # last chunk before they start
+        scorers = [i for i in range(n) if maps[i] is None] + [n] * any(i == n for i, _ in jobs)
+        later = [(i, slice(0, len(proposals))) for i in scorers] if len(proposals) else []
+        futures = self._units.submit(on_proposals, later, learn=False)  # 15 grasps, not a chunk
+        extra = {i: f for (i, _), f in zip(later, futures, strict=True)}
         for (i, part), f in zip(jobs, scored, strict=True):
             pieces[i].append((0 if part is None else part.start, f.result()))
         ordered = [[out for _, out in sorted(p, key=lambda x: x[0])] for p in pieces]
         q = np.stack([np.concatenate(p) for p in ordered[:n]], axis=1)
         w = torch.cat(ordered[n]) if ordered[n] else None
-        proposals = GraspBatch.concat(props)
-        if place is not None:
-            proposals = place(proposals)
         if len(proposals):
-            more = self._units.map(second, range(n + (w is not None)))
-            q = np.concatenate([q, np.stack(more[:n], axis=1)])
-            w = None if w is None else torch.cat([w, more[n]])
+            more = [
+                self.experts[i].read_out(maps[i], proposals)
+                if maps[i] is not None
+                else extra[i].result()
+                for i in range(n)
+            ]
+            q = np.concatenate([q, np.stack(more, axis=1)])
+            if w is not None:
+                w = torch.cat([w, extra[n].result()])
         return GraspBatch.concat([cands, proposals]), q, w
 
     def expert_qualities(self, observation: Sample, grasps: GraspBatch) -> np.ndarray:

@@ -60,15 +60,16 @@ class UnitPool:
         """``fn(unit)`` for each unit, in that order, concurrently; durations are learned."""
         return [f.result() for f in self.submit(fn, units)]
 
-    def submit(self, fn: Callable[[Unit], Any], units: Sequence[Unit]) -> list[Future]:
+    def submit(
+        self, fn: Callable[[Unit], Any], units: Sequence[Unit], learn: bool = True
+    ) -> list[Future]:
         """Start ``fn(unit)`` for each unit, queued in that order behind the work already
-        queued; the futures of their results. Durations are learned."""
+        queued; the futures of their results. Durations are learned unless ``learn`` is False
+        (units unlike the ones :meth:`order` sorts)."""
         pool = self._started()
+        if not learn:
+            return [pool.submit(fn, unit) for unit in units]
         return [pool.submit(self._timed, fn, unit) for unit in units]
-
-    def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
-        """``fn(item)`` for each item, concurrently; results in the items' order."""
-        return list(self._started().map(fn, items))
 
     def _started(self) -> ThreadPoolExecutor:
         with self._lock:
