@@ -1,0 +1,26 @@
+"""benchmarks/predict_same.py's comparison: top-grasp agreement and differences it can detect."""
+
+import numpy as np
+
+from conftest import load_benchmark
+
+
+def _results(grasps: np.ndarray, experts: np.ndarray) -> dict:
+    return {"a/grasps": grasps, "a/experts": experts, "a/weights": np.full(experts.shape, 0.25)}
+
+
+def test_identical_results_and_a_changed_top_grasp_are_told_apart():
+    compare = load_benchmark("predict_same").compare
+    rng = np.random.default_rng(0)
+    grasps, experts = rng.random((6, 7)), rng.random((6, 4))
+    same = compare(_results(grasps, experts), _results(grasps.copy(), experts.copy()))
+    assert same["same_top_grasp"] == same["bit_identical"] == same["images"] == 1
+    assert same["largest_difference"] == {"grasps": 0.0, "experts": 0.0, "weights": 0.0}
+    moved = grasps.copy()
+    moved[0, 0] += 1e-9
+    differs = compare(_results(grasps, experts), _results(moved, experts))
+    assert differs["same_top_grasp"] == differs["bit_identical"] == 0
+    assert 0 < differs["largest_difference"]["grasps"] < 1e-8
+    fewer = compare(_results(grasps, experts), _results(grasps[:5], experts[:5]))
+    assert fewer["same_top_grasp"] == 1 and fewer["bit_identical"] == 0
+    assert fewer["largest_difference"]["grasps"] == float("inf")
