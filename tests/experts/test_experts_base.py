@@ -201,3 +201,18 @@ def test_published_grconvnet_scores_its_best_grasp_above_a_turned_copy(shared_da
     q = e.score(cornell, GraspBatch(np.concatenate([best.data, turned, moved])))
     assert q[0] == pytest.approx(best.quality[0])
     assert q[1] < 0.2 * q[0] and q[2] < 0.2 * q[0]
+
+
+def test_forward_in_chunks_equals_one_batch():
+    """Several chunks are concatenated; one chunk comes back as the network gave it."""
+    e = create("gqcnn", threads=1)
+    scene = make_scene("chunks", seed=3, size=128, n_grasps=40)
+    network_input = e.input_adapter([scene], [scene.grasps])
+    (whole,) = e.forward(network_input)
+    e.batch_size = 16
+    try:
+        (chunked,) = e.forward(network_input)
+    finally:
+        e.batch_size = 256
+    assert whole.shape == chunked.shape == (40, 2)
+    assert torch.allclose(whole, chunked, atol=1e-5)

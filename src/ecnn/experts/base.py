@@ -169,7 +169,10 @@ class Expert:
                 out = self.module(*part)
                 out = out if isinstance(out, tuple | list) else (out,)
                 chunks.append(tuple(o.float().cpu() for o in out))
-        return tuple(torch.cat(parts) for parts in zip(*chunks, strict=True))
+        # one chunk (an image, or up to batch_size crops): its outputs as they are, no copy
+        return tuple(
+            torch.cat(parts) if len(parts) > 1 else parts[0] for parts in zip(*chunks, strict=True)
+        )
 
     def score_many(
         self, observations: Sequence[Sample], grasps: Sequence[GraspBatch]
