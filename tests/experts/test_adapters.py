@@ -246,3 +246,12 @@ def test_roi_adapter_frames_the_object_and_maps_back():
     assert (image[0] < image[0].mean()).sum() > 10 * 20 * t.scale**2 * 0.9
     with pytest.raises(ConfigError, match="roi"):
         ImageAdapter("depth", 300, roi=1.5)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, 0.0, -0.2])
+def test_fill_returns_a_valid_float32_image_as_it_is_and_fills_any_bad_pixel(bad):
+    depth = np.full((10, 10), 0.5, np.float32)
+    assert fill_invalid_depth(depth) is depth
+    depth[3, 7] = bad
+    filled = fill_invalid_depth(depth)
+    assert filled is not depth and np.isfinite(filled).all() and (filled > 0).all()

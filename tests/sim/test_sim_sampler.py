@@ -216,3 +216,34 @@ def test_widen_opens_a_proposal_until_its_fingers_clear_the_object():
     less = g[1:2].data.copy()
     less[:, 3] = wide.width[1] - step
     assert place_grasps(depth, cam, GraspBatch(less)).depth[0] < 0.55 + MIN_PENETRATION
+
+
+def test_pairs_are_the_friction_cone_test_of_the_norm_and_dot_products():
+    """The per-coordinate pair test picks the same partners as the plain vector formula."""
+    from ecnn.sim.sampler import _pairs
+
+    rng = np.random.default_rng(3)
+    points = rng.uniform(0, 200, (900, 2)).round()
+    angle = rng.uniform(-np.pi, np.pi, 900)
+    normals = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    ppm = rng.uniform(900, 1100, 900)
+
+    def reference(count, cos_cone, max_contact, rng):
+        i = rng.integers(len(points), size=count)
+        diff = points[None, :, :] - points[i, None, :]
+        dist = np.linalg.norm(diff, axis=2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ax = diff / dist[:, :, None]
+        first = -np.einsum("bk,bek->be", normals[i], ax)
+        second = np.einsum("ek,bek->be", normals, ax)
+        ok = (dist >= 2) & (dist <= max_contact * ppm[i, None])
+        ok &= (first >= cos_cone) & (second >= cos_cone)
+        score = np.where(ok, rng.random(ok.shape), -1.0)
+        j = np.argmax(score, axis=1)
+        keep = score[np.arange(count), j] >= 0
+        return i[keep], j[keep]
+
+    got = _pairs(points, normals, ppm, 256, 0.7, 0.07, np.random.default_rng(5))
+    want = reference(256, 0.7, 0.07, np.random.default_rng(5))
+    assert len(got[0]) > 50
+    assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))

@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from ecnn.data import transforms
-from ecnn.data.images import fill_holes
+from ecnn.data.images import fill_holes, valid_depth
 from ecnn.data.sample import Sample
 from ecnn.errors import ConfigError, ImageError
 from ecnn.experts import views
@@ -43,6 +43,7 @@ __all__ = [
     "normalise_rgb",
     "rotated_crops",
     "select_channels",
+    "valid_depth",
 ]
 
 CHANNELS = {"depth": 1, "rgb": 3, "rgbd": 4}
@@ -70,6 +71,8 @@ def fill_invalid_depth(depth: np.ndarray, policy: str = "inpaint", source: str =
     if policy not in INVALID_DEPTH:
         raise ConfigError(f"invalid_depth must be one of {INVALID_DEPTH}, got {policy!r}")
     d = np.asarray(depth, dtype=np.float32)
+    if valid_depth(d):
+        return d
     bad = ~np.isfinite(d) | (d <= 0)
     if not bad.any():
         return d

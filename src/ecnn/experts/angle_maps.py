@@ -69,7 +69,10 @@ class AngleMaps:
     @property
     def quality(self) -> np.ndarray:
         """Each pixel's best quality over the bins ``(S, S)`` (the map a heat map shows)."""
-        return self.bins.max(axis=0)
+        best = self.bins[0].copy()  # bin after bin: twice as fast as a reduction over the bins
+        for b in self.bins[1:]:  # axis of the post-processed maps, which are pixel-major
+            np.maximum(best, b, out=best)
+        return best
 
     @property
     def angle(self) -> np.ndarray:
@@ -109,21 +112,19 @@ class AngleReadout(MapsReadout):
     ) -> list[AngleMaps]:
         """Post-process ``(logits, widths)`` outputs ``(B, K, S, S)``, one per transform."""
         logits, widths = (o.float().numpy() for o in outputs[:2])
+        quality = np.negative(logits)  # the sigmoid, in place on one float32 copy
         with np.errstate(over="ignore"):  # exp(-logit) overflows to inf: quality 0, as it is
-            quality = 1.0 / (1.0 + np.exp(-logits))
+            np.exp(quality, out=quality)
+        quality += 1.0
+        np.divide(1.0, quality, out=quality)
         result = []
         for i, t in enumerate(transforms):
             q = gaussian(np.ascontiguousarray(quality[i].transpose(1, 2, 0)), self.quality_sigma)
             w = gaussian(np.ascontiguousarray(widths[i].transpose(1, 2, 0)), self.width_sigma)
             q = q.reshape(*q.shape[:2], -1).transpose(2, 0, 1)
-            w = w.reshape(*w.shape[:2], -1).transpose(2, 0, 1) * self.width_scale
-            result.append(
-                AngleMaps(
-                    np.clip(q, 0.0, 1.0).astype(np.float32),
-                    np.maximum(w, 1.0).astype(np.float32),
-                    t,
-                )
-            )
+            w = np.multiply(w.reshape(*w.shape[:2], -1).transpose(2, 0, 1), self.width_scale)
+            bins = np.clip(q, 0.0, 1.0, out=q).astype(np.float32, copy=False)
+            result.append(AngleMaps(bins, np.maximum(w, 1.0, out=w), t))
         return result
 
     def read(self, maps: AngleMaps, grasps: GraspBatch) -> np.ndarray:

@@ -7,6 +7,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ecnn.experts.heads import add_heads, apply_heads
+from ecnn.experts.layers import ConvTranspose2d
 
 
 class GGCNN(nn.Module):
@@ -16,7 +17,7 @@ class GGCNN(nn.Module):
     channel, maps ``(pos, cos 2θ, sin 2θ, width)``) with its state-dict key names, so published
     GG-CNN weights load as they are. With ``bins`` K the same trunk ends in the angle-resolved
     head (:mod:`ecnn.experts.heads`). Weights and activations are kept channels-last and the
-    four heads run fused (2-3x faster on CPU, same numbers).
+    four heads run fused, the ReLUs in place (2-3x faster on CPU, same numbers).
     """
 
     def __init__(self, in_channels: int = 1, bins: int | None = None):
@@ -25,9 +26,9 @@ class GGCNN(nn.Module):
         self.conv1 = nn.Conv2d(in_channels, 32, 9, stride=3, padding=3)
         self.conv2 = nn.Conv2d(32, 16, 5, stride=2, padding=2)
         self.conv3 = nn.Conv2d(16, 8, 3, stride=2, padding=1)
-        self.convt1 = nn.ConvTranspose2d(8, 8, 3, stride=2, padding=1, output_padding=1)
-        self.convt2 = nn.ConvTranspose2d(8, 16, 5, stride=2, padding=2, output_padding=1)
-        self.convt3 = nn.ConvTranspose2d(16, 32, 9, stride=3, padding=3, output_padding=1)
+        self.convt1 = ConvTranspose2d(8, 8, 3, stride=2, padding=1, output_padding=1)
+        self.convt2 = ConvTranspose2d(8, 16, 5, stride=2, padding=2, output_padding=1)
+        self.convt3 = ConvTranspose2d(16, 32, 9, stride=3, padding=3, output_padding=1)
         add_heads(self, 32, bins)
         for m in self.modules():
             if isinstance(m, nn.Conv2d | nn.ConvTranspose2d):
@@ -37,10 +38,10 @@ class GGCNN(nn.Module):
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """Grasp maps of images ``(B, C, H, W)`` (see :func:`~ecnn.experts.heads.apply_heads`)."""
         x = x.contiguous(memory_format=torch.channels_last)
-        x = F.relu(self.conv1(x))
-        x = F.relu(self.conv2(x))
-        x = F.relu(self.conv3(x))
-        x = F.relu(self.convt1(x))
-        x = F.relu(self.convt2(x))
-        x = F.relu(self.convt3(x))
+        x = F.relu(self.conv1(x), inplace=True)
+        x = F.relu(self.conv2(x), inplace=True)
+        x = F.relu(self.conv3(x), inplace=True)
+        x = F.relu(self.convt1(x), inplace=True)
+        x = F.relu(self.convt2(x), inplace=True)
+        x = F.relu(self.convt3(x), inplace=True)
         return apply_heads(self, x, self.bins)

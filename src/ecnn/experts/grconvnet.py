@@ -7,6 +7,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ecnn.experts.heads import HEADS, add_heads, apply_heads
+from ecnn.experts.layers import ConvTranspose2d
 
 
 class ResidualBlock(nn.Module):
@@ -21,7 +22,7 @@ class ResidualBlock(nn.Module):
 
     def forward(self, x_in: torch.Tensor) -> torch.Tensor:
         """``x_in`` plus the block's residual."""
-        x = F.relu(self.bn1(self.conv1(x_in)))
+        x = F.relu(self.bn1(self.conv1(x_in)), inplace=True)
         return self.bn2(self.conv2(x)) + x_in
 
 
@@ -33,7 +34,8 @@ class GRConvNet(nn.Module):
     With ``bins`` None the heads are the published ``(pos, cos 2θ, sin 2θ, width)`` ones and the
     state-dict keys are the published ones; with ``bins`` K the published trunk ends in the
     angle-resolved head (:mod:`ecnn.experts.heads`). Weights and activations are kept
-    channels-last and the four heads run fused in eval mode (faster on CPU, same numbers).
+    channels-last, the four heads run fused in eval mode and the ReLUs in place (faster on CPU,
+    same numbers).
     """
 
     def __init__(
@@ -58,11 +60,11 @@ class GRConvNet(nn.Module):
         self.res3 = ResidualBlock(4 * c)
         self.res4 = ResidualBlock(4 * c)
         self.res5 = ResidualBlock(4 * c)
-        self.conv4 = nn.ConvTranspose2d(4 * c, 2 * c, 4, stride=2, padding=1, output_padding=1)
+        self.conv4 = ConvTranspose2d(4 * c, 2 * c, 4, stride=2, padding=1, output_padding=1)
         self.bn4 = nn.BatchNorm2d(2 * c)
-        self.conv5 = nn.ConvTranspose2d(2 * c, c, 4, stride=2, padding=2, output_padding=1)
+        self.conv5 = ConvTranspose2d(2 * c, c, 4, stride=2, padding=2, output_padding=1)
         self.bn5 = nn.BatchNorm2d(c)
-        self.conv6 = nn.ConvTranspose2d(c, c, 9, stride=1, padding=4)
+        self.conv6 = ConvTranspose2d(c, c, 9, stride=1, padding=4)
         add_heads(self, c, bins)
         self.dropout = nn.Dropout(p=dropout)
         for m in self.modules():
@@ -72,12 +74,13 @@ class GRConvNet(nn.Module):
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """Grasp maps of images ``(B, C, H, W)`` (see :func:`~ecnn.experts.heads.apply_heads`)."""
-        x = F.relu(self.bn1(self.conv1(x.contiguous(memory_format=torch.channels_last))))
-        x = F.relu(self.bn2(self.conv2(x)))
-        x = F.relu(self.bn3(self.conv3(x)))
+        x = x.contiguous(memory_format=torch.channels_last)
+        x = F.relu(self.bn1(self.conv1(x)), inplace=True)
+        x = F.relu(self.bn2(self.conv2(x)), inplace=True)
+        x = F.relu(self.bn3(self.conv3(x)), inplace=True)
         x = self.res5(self.res4(self.res3(self.res2(self.res1(x)))))
-        x = F.relu(self.bn4(self.conv4(x)))
-        x = F.relu(self.bn5(self.conv5(x)))
+        x = F.relu(self.bn4(self.conv4(x)), inplace=True)
+        x = F.relu(self.bn5(self.conv5(x)), inplace=True)
         x = self.conv6(x)
         if self.training and self.p_dropout > 0:
             if self.bins is not None:
