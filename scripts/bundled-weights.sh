@@ -59,7 +59,7 @@ lane_rgb() {
   [ -f runs/grconvnet-cornell.safetensors ] || "$BIN/ecnn" weights import grconvnet \
     ../shared/data/weights/grconvnet3-cornell-rgbd-ch16/epoch_20_iou_0.97 \
     --out runs/grconvnet-cornell.safetensors
-  train grconvnet --bins 16 --init runs/grconvnet-cornell.safetensors --epochs 24 --patience 4 \
+  train grconvnet --bins 16 --init runs/grconvnet-cornell.safetensors --epochs 60 --patience 4 \
     --lr 5e-4
 }
 

@@ -174,7 +174,7 @@ def test_proposals_join_the_sampled_candidates_or_not(ensembles):
     # the same scenes and candidates with the peaks added: a generative expert's best can
     # only rise, and its own peak is in the set
     peaks = run_trials(ensembles, ["ggcnn", "gqcnn"], settings)
-    assert peaks["settings"]["proposals"] == 5
+    assert peaks["settings"]["proposals"] == 5 and peaks["settings"]["widen"]
     for a, b in zip(alone["trials"], peaks["trials"], strict=True):
         assert a["policy"] == b["policy"] and a["pose"] == b["pose"]
         if a["policy"] == "ggcnn":

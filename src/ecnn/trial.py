@@ -58,6 +58,8 @@ class TrialSettings:
     appearance: str = "default"
     conditions: str = "opaque"
     rgb_candidates: int = RGB_CANDIDATES
+    widen: bool = True
+    """Proposals open until their fingers clear the object (:func:`place_grasps` ``widen``)."""
 
 
 def policy_scorers(
@@ -136,7 +138,9 @@ def run_trials(
                 sample,
                 cand,
                 settings.proposals,
-                place=lambda g, d=seen, cam=sim.camera: place_grasps(d, cam, g, widen=True),
+                place=lambda g, d=seen, cam=sim.camera: place_grasps(
+                    d, cam, g, widen=settings.widen
+                ),
             )
             on = on_object(grasps, truth)
             counts = candidate_counts(on_object(cand, truth), codes, on)
