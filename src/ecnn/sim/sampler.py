@@ -339,7 +339,7 @@ def place_grasps(
         widest = gripper.max_opening * pixels_per_metre(camera, top[short] + offset)
         start = data[short, 3]
         for step in np.arange(1, WIDEN_STEPS + 1) / WIDEN_STEPS:
-            wider = data[short].copy()
+            wider = data[short]  # fancy indexing: a copy
             wider[:, 3] = np.maximum(start, start + step * (widest - start))
             placed, reach = _placed_depth(d_img, camera, GraspBatch(wider), offset, gripper)
             ok = placed >= reach + MIN_PENETRATION
