@@ -2,9 +2,12 @@
 a dataset, bundled ensemble, 200 candidates, seed 0.
 
 Each checkout runs in its own process (``PYTHONPATH`` set to its src folder) and saves, per
-image, the ranked grasps, each expert's quality and the gate's weights. Printed: how many
-images have the same top grasp, how many are bit-identical throughout, and the largest
-difference of any grasp field, expert quality and gate weight.
+image, the ``--top`` best grasps (as ``ecnn predict --top`` keeps them; code that cannot keep
+only the top scores all grasps, as it did), each expert's quality and the gate's weights of
+them. Printed: how many images have the same top grasp (its pose, every field but the
+quality, within 1e-5), the same ``--top`` grasps in the same order, how many are
+bit-identical throughout, and the largest difference of any grasp field, expert quality and
+gate weight.
 
 Run: ``git archive COMMIT src | tar -x -C /tmp/old && .venv/bin/python benchmarks/predict_same.py
 --other /tmp/old/src --scenes runs/test50`` (scenes, e.g. ``ecnn sim generate --out runs/test50
@@ -23,10 +26,17 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+QUALITY = 5
+"""The quality column of a grasp row (``ecnn.grasp.GraspBatch``)."""
+TOLERANCE = 1e-5
+"""Pose fields (pixels, metres, radians) this close are the same grasp: float32 rounding in
+another order moves them by about 1e-7."""
 
 
-def child(example: Path, scenes: Path | None, out: str) -> None:
+def child(example: Path, scenes: Path | None, top: int, out: str) -> None:
     """Predict on the example and the scenes with the code on ``sys.path``; save the results."""
+    import inspect
+
     import numpy as np
 
     from ecnn.camera_files import read_camera, read_extrinsics
@@ -47,12 +57,13 @@ def child(example: Path, scenes: Path | None, out: str) -> None:
         filled = fill_invalid_depth(s.depth)
         images.append((s.scene_id, Sample(s.rgb, filled, s.scene_id, camera=s.camera, meta=meta)))
     scorer = load_scorer(None)
+    keep = {"top": top} if "top" in inspect.signature(predict).parameters else {}
     arrays = {}
     for name, o in images:
-        p = predict(o, scorer, 200, 5, 0)
-        arrays[f"{name}/grasps"] = p.grasps.data
-        arrays[f"{name}/experts"] = p.scores.experts
-        arrays[f"{name}/weights"] = p.scores.weights
+        p = predict(o, scorer, 200, 5, 0, **keep)
+        arrays[f"{name}/grasps"] = p.grasps.data[:top]
+        arrays[f"{name}/experts"] = p.scores.experts[:top]
+        arrays[f"{name}/weights"] = p.scores.weights[:top]
     np.savez(out, **arrays)
 
 
@@ -61,18 +72,23 @@ def compare(a: dict, b: dict) -> dict:
     import numpy as np
 
     names = sorted({k.split("/")[0] for k in a})
-    same_top, identical, largest = 0, 0, {"grasps": 0.0, "experts": 0.0, "weights": 0.0}
+    same_top, same_all, identical = 0, 0, 0
+    largest = {"grasps": 0.0, "experts": 0.0, "weights": 0.0}
     for n in names:
         ga, gb = a[f"{n}/grasps"], b[f"{n}/grasps"]
-        same_top += bool(len(ga) and len(gb) and np.array_equal(ga[0], gb[0]))
+        pose = [k for k in range(ga.shape[1]) if k != QUALITY]  # where and how, not the score
+        k = min(len(ga), len(gb))
+        close = (np.abs(ga[:k, pose] - gb[:k, pose]) <= TOLERANCE).all(axis=1)
+        same_top += bool(k and close[0])
+        same_all += bool(len(ga) == len(gb) and close.all())
         if ga.shape != gb.shape:
             largest = {k: float("inf") for k in largest}
             continue
         diffs = {k: float(np.abs(a[f"{n}/{k}"] - b[f"{n}/{k}"]).max()) for k in largest}
         identical += all(d == 0 for d in diffs.values())
         largest = {k: max(largest[k], diffs[k]) for k in largest}
-    return {"images": len(names), "same_top_grasp": same_top, "bit_identical": identical,
-            "largest_difference": largest}  # fmt: skip
+    return {"images": len(names), "same_top_grasp": same_top, "same_top_grasps": same_all,
+            "bit_identical": identical, "largest_difference": largest}  # fmt: skip
 
 
 def main() -> None:
@@ -80,11 +96,12 @@ def main() -> None:
     parser.add_argument("--other", required=True, help="the other code's src folder")
     parser.add_argument("--scenes", help="a dataset folder (ecnn sim generate --out)")
     parser.add_argument("--example", default=str(ROOT / "examples/robot"))
+    parser.add_argument("--top", type=int, default=5, help="grasps kept, as ecnn predict --top")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args()
     scenes = None if args.scenes is None else Path(args.scenes).resolve()
     if args.child:
-        child(Path(args.example).resolve(), scenes, args.child)
+        child(Path(args.example).resolve(), scenes, args.top, args.child)
         return
     import numpy as np
 
@@ -93,7 +110,7 @@ def main() -> None:
         for key, src in (("other", Path(args.other).resolve()), ("this", ROOT / "src")):
             out = f"{tmp}/{key}.npz"
             cmd = [sys.executable, __file__, "--child", out, "--other", args.other]
-            cmd += ["--example", str(Path(args.example).resolve())]
+            cmd += ["--example", str(Path(args.example).resolve()), "--top", str(args.top)]
             cmd += ["--scenes", str(scenes)] if scenes is not None else []
             subprocess.run(cmd, env={**os.environ, "PYTHONPATH": str(src)}, check=True, cwd="/")
             with np.load(out) as f:

@@ -4,7 +4,8 @@ Stages, in the order ``ecnn predict`` runs them on the example image (640x480, b
 grasp-image ensemble, 200 candidates): decode (PNG to arrays), undistort, hole filling,
 candidate sampling, each expert's input adapter, network and read-out, the generative
 experts' proposals (peaks), placement of the proposals, scoring the proposals, the gate's input
-and network, and the JSON document. Each stage runs alone on one torch thread (what an
+and network on the grasps it weighs when ``--top`` (5, as ``ecnn predict``) are kept, and the
+JSON document. Each stage runs alone on one torch thread (what an
 ensemble worker gives it: ``cores // workers``), its wall and CPU time taken over ``--repeats``
 runs, the stages in turns so load changes touch all alike. Then the whole in-process
 ``predict`` (read, undistort, sample, score, JSON) on all cores, as ``ecnn predict`` runs it.
@@ -33,6 +34,7 @@ from ecnn.data.images import read_depth, read_rgb
 from ecnn.data.sample import Sample
 from ecnn.experts.adapters import fill_invalid_depth
 from ecnn.experts.base import GenerativeExpert
+from ecnn.gating import combine, top_within_bound, upper_bound
 from ecnn.gating.inputs import gate_input
 from ecnn.grasp import GraspBatch
 from ecnn.predict import load_observation, load_scorer, predict
@@ -45,7 +47,7 @@ below are timed with it already found, as in an ensemble call after the first ex
 
 
 def stages(
-    example: Path, candidates: int, ensemble_file: str | None = None
+    example: Path, candidates: int, ensemble_file: str | None = None, top: int = 5
 ) -> dict[str, Callable[[], object]]:
     """Every stage of one ``predict`` as a function of no arguments, in pipeline order, each
     on the previous stages' outputs (computed here once)."""
@@ -92,11 +94,14 @@ def stages(
     placed = place_grasps(obs.depth, cam, props, widen=True)
     out["placement"] = lambda: place_grasps(obs.depth, cam, props, widen=True)
     out["scoring the proposals"] = lambda: _score_proposals(ensemble, obs, placed)
-    gi = gate_input(ensemble.gate, obs, cand)
-    out["gate input"] = lambda: gate_input(ensemble.gate, obs, cand)
-    out["gate network"] = lambda: _gate(ensemble.gate, gi, len(cand))
-    result = predict(obs, ensemble, candidates, 5, 0)
-    out["JSON"] = lambda: json.dumps(result.to_dict(5))
+    weighed = _weighed(ensemble, obs, GraspBatch.concat([cand, placed]), top)
+    gi = gate_input(ensemble.gate, obs, weighed)
+    out[f"gate input ({len(weighed)} grasps that could be in the top {top})"] = lambda: gate_input(
+        ensemble.gate, obs, weighed
+    )
+    out["gate network (the same grasps)"] = lambda: _gate(ensemble.gate, gi, len(weighed))
+    result = predict(obs, ensemble, candidates, 5, 0, top=top)
+    out["JSON"] = lambda: json.dumps(result.to_dict(top))
     return out
 
 
@@ -106,13 +111,27 @@ def _gate(gate: torch.nn.Module, x: torch.Tensor | None, n: int) -> torch.Tensor
 
 
 def _score_proposals(ensemble: Any, obs: Sample, grasps: GraspBatch) -> list[Any]:
-    """Each expert's and the gate's work on the proposals (generative maps already made)."""
-    scores = [e.score(obs, grasps) for e in ensemble.experts if not e.generative]
-    return [*scores, _gate(ensemble.gate, gate_input(ensemble.gate, obs, grasps), len(grasps))]
+    """Each classifier's work on the proposals (generative maps already made)."""
+    return [e.score(obs, grasps) for e in ensemble.experts if not e.generative]
+
+
+def _weighed(ensemble: Any, obs: Sample, grasps: GraspBatch, top: int) -> GraspBatch:
+    """The grasps the gate weighs when ``predict`` keeps the ``top`` best (``Ensemble.best``)."""
+    q = ensemble.expert_qualities(obs, grasps)
+    seen = ensemble.calibration(q) if ensemble.calibration is not None else q
+    picked: list[np.ndarray] = []
+
+    def evaluate(idx: np.ndarray) -> np.ndarray:
+        picked.append(idx)
+        w = _gate(ensemble.gate, gate_input(ensemble.gate, obs, grasps[idx]), len(idx))
+        return combine(w.double(), torch.from_numpy(seen[idx]), ensemble.gate.mix).numpy()
+
+    top_within_bound(upper_bound(seen, ensemble.gate.mix), evaluate, top)
+    return grasps[np.concatenate(picked)]
 
 
 def end_to_end(
-    example: Path, candidates: int, ensemble_file: str | None = None
+    example: Path, candidates: int, ensemble_file: str | None = None, top: int = 5
 ) -> Callable[[], object]:
     """The whole in-process ``predict``: files to JSON, as ``ecnn predict`` runs it."""
     scorer = load_scorer(ensemble_file)
@@ -121,7 +140,7 @@ def end_to_end(
         camera = read_camera(example / "camera_info.yaml")
         extrinsics = read_extrinsics(example / "handeye.yaml")
         obs = load_observation(example / "rgb.png", example / "depth.png", camera, extrinsics)
-        return json.dumps(predict(obs, scorer, candidates, 5, 0).to_dict(5))
+        return json.dumps(predict(obs, scorer, candidates, 5, 0, top=top).to_dict(top))
 
     return run
 
@@ -180,15 +199,18 @@ def main() -> None:
     parser.add_argument("--example", default=str(ROOT / "examples/robot"))
     parser.add_argument("--ensemble", help="ensemble file (default: the bundled grasp-image)")
     parser.add_argument("--candidates", type=int, default=200)
+    parser.add_argument("--top", type=int, default=5, help="grasps kept, as ecnn predict --top")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--markdown", action="store_true", help="print the README table too")
     args = parser.parse_args()
     example = Path(args.example)
     cores = len(os.sched_getaffinity(0))
     load_before = os.getloadavg()
-    parts = timed(stages(example, args.candidates, args.ensemble), args.repeats, 1)
+    parts = timed(stages(example, args.candidates, args.ensemble, args.top), args.repeats, 1)
     whole = timed(
-        {"predict": end_to_end(example, args.candidates, args.ensemble)}, args.repeats, cores
+        {"predict": end_to_end(example, args.candidates, args.ensemble, args.top)},
+        args.repeats,
+        cores,
     )
     doc = {
         "example": str(example),

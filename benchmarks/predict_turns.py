@@ -4,7 +4,7 @@ Each round runs, one after the other in fresh processes, the other code with the
 ensemble, this code with the bundled ensemble, and this code with ``--ensemble`` (when given),
 each timing ``--repeats`` whole calls (files to JSON) after one warm-up: wall and CPU seconds,
 median and range, with the load average. Also checks that the other code and this one return the
-same grasps with the bundled ensemble (largest difference of any grasp field).
+same ``--top`` grasps with the bundled ensemble (largest difference of any grasp field).
 
 Run: ``git archive COMMIT src | tar -x -C /tmp/old && .venv/bin/python benchmarks/predict_turns.py
 --other /tmp/old/src [--ensemble FILE] [--rounds 2]``; prints one JSON document.
@@ -25,8 +25,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def child(example: Path, ensemble: str | None, repeats: int, out: str) -> None:
-    """Time ``repeats`` predict calls in this process; write the times and the grasps."""
+def child(example: Path, ensemble: str | None, repeats: int, top: int, out: str) -> None:
+    """Time ``repeats`` predict calls in this process; write the times and the ``top`` grasps
+    (code that cannot keep only the top scores all grasps, as it did)."""
+    import inspect
+
     import numpy as np
 
     from ecnn.camera_files import read_camera, read_extrinsics
@@ -35,12 +38,13 @@ def child(example: Path, ensemble: str | None, repeats: int, out: str) -> None:
     scorer = load_scorer(ensemble)
     camera = read_camera(example / "camera_info.yaml")
     extrinsics = read_extrinsics(example / "handeye.yaml")
+    keep = {"top": top} if "top" in inspect.signature(predict).parameters else {}
 
     def once() -> object:
         obs = load_observation(example / "rgb.png", example / "depth.png", camera, extrinsics)
-        result = predict(obs, scorer, 200, 5, 0)
-        json.dumps(result.to_dict(5))
-        return result.grasps.data
+        result = predict(obs, scorer, 200, 5, 0, **keep)
+        json.dumps(result.to_dict(top))
+        return result.grasps.data[:top]
 
     grasps = once()
     wall, cpu = [], []
@@ -55,6 +59,7 @@ def child(example: Path, ensemble: str | None, repeats: int, out: str) -> None:
 
 def _run(src: Path, ensemble: str | None, args: argparse.Namespace, out: str) -> dict:
     cmd = [sys.executable, __file__, "--child", out, "--repeats", str(args.repeats)]
+    cmd += ["--top", str(args.top)]
     cmd += ["--example", args.example] + (["--ensemble", ensemble] if ensemble else [])
     subprocess.run(cmd, env={**os.environ, "PYTHONPATH": str(src)}, check=True, cwd="/")
     doc = json.loads(Path(out).read_text())
@@ -75,10 +80,11 @@ def main() -> None:
     parser.add_argument("--example", default=str(ROOT / "examples/robot"))
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--top", type=int, default=5, help="grasps kept, as ecnn predict --top")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        child(Path(args.example).resolve(), args.ensemble, args.repeats, args.child)
+        child(Path(args.example).resolve(), args.ensemble, args.repeats, args.top, args.child)
         return
     import numpy as np
 

@@ -40,7 +40,7 @@ def main() -> None:
     def in_process() -> dict:
         camera, extrinsics = read_camera(files[2]), read_extrinsics(files[3])
         obs = load_observation(files[0], files[1], camera, extrinsics)
-        return predict(obs, scorer, args.candidates, 5, 0).to_dict(5)
+        return predict(obs, scorer, args.candidates, 5, 0, top=5).to_dict(5)
 
     port = args.port or free_port()
     options = ["--candidates", str(args.candidates), "--seed", "0"]

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+import ecnn.ensemble as ensemble_module
 from ecnn.ensemble import Ensemble
 from ecnn.errors import ConfigError, ImageError, WeightsError
 from ecnn.experts import adapters, create
@@ -190,6 +191,42 @@ def test_gate_weights_computed_beside_the_experts_equal_one_pass(experts):
     with torch.inference_mode():
         direct = gate(gate_input(gate, big, grasps), len(grasps)).double().numpy()
     assert len(grasps) > 20 and np.allclose(ranked.weights, direct)
+    ens.close()
+
+
+@pytest.mark.parametrize("kind", ["grasp-image", "grasp-image-opinion", "image"])
+def test_best_is_the_top_of_the_full_ranking(experts, kind, monkeypatch):
+    big = make_scene(size=96, n_grasps=150)
+    torch.manual_seed(5)
+    gate = create_gate(kind, 2)
+    for p in gate.head.parameters():
+        torch.nn.init.normal_(p)
+    proposer = create("ggcnn")
+    lift_quality(proposer.module, 0.6, spread=0.5)
+    cal = PlattCalibration(np.array([1.5, 0.8]), np.array([0.2, -0.1]))
+    ens = Ensemble([proposer, experts[1]], gate, calibration=cal, workers=2)
+    grasps, ranked = ens.propose(big, big.grasps, k=3)
+    crops = []
+    real = ensemble_module.gate_input
+    monkeypatch.setattr(
+        ensemble_module,
+        "gate_input",
+        lambda g, o, gr, x: crops.append(len(gr)) or real(g, o, gr, x),
+    )
+    found, q = ens.gather(big, big.grasps, k=3)
+    assert np.allclose(q, ens.expert_qualities(big, found))
+    for top in (1, 5):
+        crops.clear()
+        order, best = ens.best(big, found, q, top)
+        assert np.array_equal(found[order].with_quality(best.quality).data, grasps[:top].data)
+        assert np.allclose(best.quality, ranked.quality[:top])
+        assert np.allclose(best.weights, ranked.weights[:top]) and np.allclose(
+            best.experts, ranked.experts[:top]
+        )
+        if kind != "image" and top == 1:
+            assert 0 < sum(crops) < len(found)  # the gate saw only the grasps that could count
+    with pytest.raises(ConfigError, match="top"):
+        ens.best(big, found, q, 0)
     ens.close()
 
 

@@ -56,16 +56,35 @@ def test_cornell_sample_with_published_grconvnet(shared_data, tmp_path, capsys):
     assert overlay.stat().st_size > 10_000
 
 
-def test_ensemble_prediction_is_sorted_and_in_the_image(tmp_path):
+def _observation(tmp_path):
+    """A synthetic 300x300 scene read back from files, as ``ecnn predict`` reads them."""
     scene = make_scene(size=300, n_grasps=4)
     write_png(tmp_path / "r.png", scene.rgb)
     write_depth_tiff(tmp_path / "d.tiff", scene.depth)
-    obs = load_observation(tmp_path / "r.png", tmp_path / "d.tiff", None)
+    return load_observation(tmp_path / "r.png", tmp_path / "d.tiff", None)
+
+
+def test_ensemble_prediction_is_sorted_and_in_the_image(tmp_path):
+    obs = _observation(tmp_path)
     ens = Ensemble([create("ggcnn"), create("gqcnn")], create_gate("average", 2))
     out = predict(obs, ens, candidates=40, proposals=2)
     assert np.all(np.diff(out.grasps.quality) <= 1e-12)
     assert np.all((out.grasps.u >= 0) & (out.grasps.u < 300))
     assert "robot" not in out.to_dict(3)["grasps"][0]
+
+
+def test_keeping_the_top_gives_the_same_best_grasps(tmp_path):
+    obs = _observation(tmp_path)
+    ens = Ensemble([create("ggcnn"), create("gqcnn")], create_gate("grasp-image", 2))
+    every = predict(obs, ens, candidates=40, proposals=2)
+    best = predict(obs, ens, candidates=40, proposals=2, top=3)
+    assert best.candidates == every.candidates and len(best.grasps) == 3
+    assert np.allclose(best.grasps.data, every.grasps.data[:3])
+    rows = [[g[k] for k in ("u", "v", "angle", "quality")] for g in best.to_dict(3)["grasps"]]
+    want = [[g[k] for k in ("u", "v", "angle", "quality")] for g in every.to_dict(3)["grasps"]]
+    assert np.allclose(rows, want)
+    with pytest.raises(ConfigError, match="--top"):
+        predict(obs, ens, candidates=40, top=0)
 
 
 def test_bad_input(tmp_path, capsys):

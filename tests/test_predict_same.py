@@ -16,11 +16,17 @@ def test_identical_results_and_a_changed_top_grasp_are_told_apart():
     same = compare(_results(grasps, experts), _results(grasps.copy(), experts.copy()))
     assert same["same_top_grasp"] == same["bit_identical"] == same["images"] == 1
     assert same["largest_difference"] == {"grasps": 0.0, "experts": 0.0, "weights": 0.0}
+    rounded = grasps.copy()
+    rounded[0, 0] += 1e-9  # float rounding: the same grasp, not the same bits
+    close = compare(_results(grasps, experts), _results(rounded, experts))
+    assert close["same_top_grasp"] == close["same_top_grasps"] == 1
+    assert close["bit_identical"] == 0 and 0 < close["largest_difference"]["grasps"] < 1e-8
     moved = grasps.copy()
-    moved[0, 0] += 1e-9
+    moved[1, 0] += 1e-3  # the second grasp elsewhere
     differs = compare(_results(grasps, experts), _results(moved, experts))
-    assert differs["same_top_grasp"] == differs["bit_identical"] == 0
-    assert 0 < differs["largest_difference"]["grasps"] < 1e-8
+    assert differs["same_top_grasp"] == 1 and differs["same_top_grasps"] == 0
+    moved[0, 4] += 1e-3  # and the best grasp turned
+    assert compare(_results(grasps, experts), _results(moved, experts))["same_top_grasp"] == 0
     fewer = compare(_results(grasps, experts), _results(grasps[:5], experts[:5]))
-    assert fewer["same_top_grasp"] == 1 and fewer["bit_identical"] == 0
+    assert fewer["same_top_grasp"] == 1 and fewer["same_top_grasps"] == fewer["bit_identical"] == 0
     assert fewer["largest_difference"]["grasps"] == float("inf")

@@ -38,7 +38,7 @@ from ecnn.experts.registry import (
 )
 from ecnn.experts.views import Memo
 from ecnn.fileio import atomic_path, read_json, write_json
-from ecnn.gating import Gate, combine
+from ecnn.gating import Gate, combine, top_within_bound, upper_bound
 from ecnn.gating import create as create_gate
 from ecnn.gating.calibration import PlattCalibration, Stacking
 from ecnn.gating.inputs import gate_input
@@ -61,6 +61,11 @@ class EnsembleScore:
     quality: np.ndarray
     experts: np.ndarray
     weights: np.ndarray | None
+
+    def take(self, order: np.ndarray) -> EnsembleScore:
+        """The scores of the grasps at ``order``."""
+        w = None if self.weights is None else self.weights[order]
+        return EnsembleScore(self.quality[order], self.experts[order], w)
 
 
 class Ensemble:
@@ -252,7 +257,53 @@ class Ensemble:
 
     def expert_qualities(self, observation: Sample, grasps: GraspBatch) -> np.ndarray:
         """Every expert's quality ``(N, n)`` on the grasps, experts running concurrently."""
-        return self._run(observation, grasps, 0, gate=False)[1]
+        return self.gather(observation, grasps, 0)[1]
+
+    def gather(
+        self,
+        observation: Sample,
+        candidates: Candidates,
+        k: int = 5,
+        place: Callable[[GraspBatch], GraspBatch] | None = None,
+    ) -> tuple[GraspBatch, np.ndarray]:
+        """Candidates merged with ``k`` proposals per generative expert, and every expert's
+        quality ``(N, n)`` on them, without the combiner (see :meth:`best`; arguments as for
+        :meth:`propose`)."""
+        grasps, q, _ = self._run(observation, candidates, k, place, gate=False)
+        return grasps, q
+
+    def best(
+        self, observation: Sample, grasps: GraspBatch, qualities: np.ndarray, top: int
+    ) -> tuple[np.ndarray, EnsembleScore]:
+        """The indices of the ``top`` best grasps, best first, and their scores: the first
+        ``top`` of the full ranking (:meth:`propose`). A crop gate weighs only the grasps that
+        could be among them, since an ensemble quality is at most its best expert's."""
+        if top < 1:
+            raise ConfigError(f"top must be at least 1, got {top}")
+        if self.gate_input != "crops" or top >= len(grasps):
+            result = self.combine(observation, grasps, qualities)
+            order = np.argsort(-result.quality, kind="stable")[:top]
+            return order, result.take(order)
+        q = np.asarray(qualities, dtype=np.float64)
+        seen = self.calibration(q) if self.calibration is not None else q
+        weights = np.zeros_like(q)
+        channels = Memo(1)
+
+        def evaluate(idx: np.ndarray) -> np.ndarray:
+            def weigh(job: Unit) -> torch.Tensor:
+                part = idx[job[1]]
+                return self._weights(observation, grasps[part], seen[part], channels)
+
+            size = -(-len(idx) // self._units.workers)  # a few dozen grasps: one part per worker
+            parts = [slice(lo, lo + size) for lo in range(0, len(idx), size)]
+            jobs = [(len(self.experts), part) for part in parts]
+            w = torch.cat([f.result() for f in self._units.submit(weigh, jobs, learn=False)])
+            weights[idx] = w.numpy()
+            with torch.inference_mode():
+                return combine(w, torch.from_numpy(seen[idx]), self.gate.mix).numpy()
+
+        order, y = top_within_bound(upper_bound(seen, self.gate.mix), evaluate, top)
+        return order, EnsembleScore(y, q[order], weights[order])
 
     # --- combining -----------------------------------------------------------------------
     def combine(
@@ -299,8 +350,7 @@ class Ensemble:
         grasps, q, w = self._run(observation, candidates, k, place)
         result = self.combine(observation, grasps, q, w)
         order = np.argsort(-result.quality, kind="stable")
-        weights = None if result.weights is None else result.weights[order]
-        ranked = EnsembleScore(result.quality[order], result.experts[order], weights)
+        ranked = result.take(order)
         return grasps[order].with_quality(ranked.quality), ranked
 
     def close(self) -> None:

@@ -142,9 +142,13 @@ def predict(
     proposals: int = 5,
     seed: int = 0,
     rgb_candidates: int = RGB_CANDIDATES,
+    top: int | None = None,
 ) -> Prediction:
     """Sample depth and colour-edge candidates, add generative proposals, score them all; best
-    first."""
+    first. With ``top``, only the ``top`` best are kept (the same ones), and an ensemble's gate
+    weighs only the grasps that could be among them."""
+    if top is not None and top < 1:
+        raise ConfigError(f"--top must be at least 1, got {top}")
     camera = observation.camera or default_camera(observation.shape)
     frame = observation.meta.get("frame", "world")
     rng = np.random.default_rng(seed)
@@ -164,9 +168,14 @@ def predict(
     def place(g: GraspBatch) -> GraspBatch:
         return place_grasps(observation.depth, camera, g, widen=True)
 
-    if isinstance(scorer, Ensemble):  # the sampler runs beside the generative experts' maps
+    if isinstance(scorer, Ensemble) and top is None:  # the sampler runs beside the maps
         grasps, scores = scorer.propose(observation, sample, proposals, place)
         return Prediction(grasps, observation.camera, len(grasps), frame, scores)
+    if isinstance(scorer, Ensemble):
+        grasps, q = scorer.gather(observation, sample, proposals, place)
+        order, scores = scorer.best(observation, grasps, q, top)
+        best = grasps[order].with_quality(scores.quality)
+        return Prediction(best, observation.camera, len(grasps), frame, scores)
     cand = sample()
     if isinstance(scorer, GenerativeExpert):
         maps = scorer.maps(observation)
@@ -174,7 +183,7 @@ def predict(
         q = scorer.read_out(maps, cand)
     else:
         q = scorer.score(observation, cand)
-    ranked = cand.with_quality(q).top(len(cand))
+    ranked = cand.with_quality(q).top(top or len(cand))
     return Prediction(ranked, observation.camera, len(cand), frame)
 
 

@@ -62,26 +62,36 @@ class TrialSettings:
     """Proposals open until their fingers clear the object (:func:`place_grasps` ``widen``)."""
 
 
-def policy_scorers(
-    ensembles: Sequence[Ensemble], policies: Sequence[str]
-) -> dict[str, Callable[[Any, Any, np.ndarray], np.ndarray]]:
-    """For each policy name, a function (observation, grasps, expert qualities) -> quality."""
+Choice = Callable[[Any, Any, np.ndarray], tuple[int, float]]
+"""A policy: (observation, grasps, expert qualities) -> the index of its grasp and its quality."""
+
+
+def policy_scorers(ensembles: Sequence[Ensemble], policies: Sequence[str]) -> dict[str, Choice]:
+    """For each policy name, the function that picks its grasp (:data:`Choice`): an expert's
+    best quality, or a combiner's best ensemble quality (:meth:`Ensemble.best`)."""
     names = ensembles[0].names
     by_kind = {e.kind: e for e in ensembles}
-    scorers: dict[str, Callable[[Any, Any, np.ndarray], np.ndarray]] = {}
+    scorers: dict[str, Choice] = {}
     for policy in policies:
         if policy in names:
             k = names.index(policy)
-            scorers[policy] = lambda obs, g, q, k=k: q[:, k]
+            scorers[policy] = lambda obs, g, q, k=k: (int(np.argmax(q[:, k])), float(q[:, k].max()))
         elif policy in by_kind:
             ens = by_kind[policy]
-            scorers[policy] = lambda obs, g, q, ens=ens: ens.combine(obs, g, q).quality
+            scorers[policy] = lambda obs, g, q, ens=ens: _ensemble_choice(ens, obs, g, q)
         else:
             raise ConfigError(
                 f"--policies: {policy!r} is neither an expert ({', '.join(names)}) "
                 f"nor a combiner of the ensemble ({', '.join(by_kind)})"
             )
     return scorers
+
+
+def _ensemble_choice(
+    ensemble: Ensemble, observation: Any, grasps: Any, qualities: np.ndarray
+) -> tuple[int, float]:
+    order, score = ensemble.best(observation, grasps, qualities, 1)
+    return int(order[0]), float(score.quality[0])
 
 
 def run_trials(
@@ -134,7 +144,7 @@ def run_trials(
                 rgb_edges=settings.rgb_candidates,
                 focus=sample.depth == 0,
             )
-            grasps, scored = base.propose(
+            grasps, qualities = base.gather(
                 sample,
                 cand,
                 settings.proposals,
@@ -150,8 +160,7 @@ def run_trials(
             state = sim.save()
             executed: dict[int, Any] = {}
             for policy, score in scorers.items():
-                q = score(sample, grasps, scored.experts)
-                best = int(np.argmax(q))
+                best, quality = score(sample, grasps, qualities)
                 if best not in executed:
                     sim.restore(state)
                     pose_w = sim.camera.to_world(grasps[best : best + 1])[0]
@@ -163,7 +172,7 @@ def run_trials(
                         "pose": pose,
                         "policy": policy,
                         "grasp": grasps.data[best].tolist(),
-                        "quality": float(q[best]),
+                        "quality": quality,
                         "outcome": result.outcome.name.lower(),
                         "condition": sample.condition,
                         "on_object": bool(on[best]),

@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from ecnn.errors import ConfigError
-from ecnn.gating import GATES, combine, create
+from ecnn.gating import GATES, combine, create, top_within_bound, upper_bound
+from ecnn.gating.base import TOLERANCE
 from ecnn.gating.calibration import PlattCalibration, Stacking, oracle_correct
 
 
@@ -106,3 +107,34 @@ def test_calibration_stacking_oracle():
     assert oracle >= max(((q[:, i] >= 0.5) == y).mean() for i in range(2))
     with pytest.raises(ValueError, match="both"):
         Stacking.fit(q, np.ones(1000))
+
+
+@pytest.mark.parametrize("top", [1, 5, 40])
+def test_top_within_bound_is_the_full_ranking_with_fewer_evaluations(top):
+    rng = np.random.default_rng(top)
+    bound = rng.random(300)
+    values = bound * rng.random(300)  # at most the bound
+    bound[[10, 20]] = values[[10, 20]] = 1.0  # a tie at the top: index order, as a stable sort
+    seen: list[int] = []
+
+    def evaluate(idx: np.ndarray) -> np.ndarray:
+        seen.extend(idx.tolist())
+        return values[idx]
+
+    best, got = top_within_bound(bound, evaluate, top)
+    want = np.argsort(-values, kind="stable")[:top]
+    assert best.tolist() == want.tolist() and np.array_equal(got, values[want])
+    assert len(seen) == len(set(seen))  # each index evaluated once
+    assert len(seen) < 300  # the bound skips most of them
+    assert set(np.flatnonzero(bound >= values[want[-1]])) <= set(seen)  # never one that counts
+
+
+def test_upper_bound_caps_every_combination():
+    rng = np.random.default_rng(0)
+    q = rng.random((500, 3))
+    q[0] = 0.0  # the logit mix clips at EPS: a zero quality still combines above 0
+    w = torch.softmax(torch.from_numpy(rng.normal(size=(500, 3)) * 3), dim=1).float().double()
+    for mix in ("linear", "logit"):
+        y = combine(w, torch.from_numpy(q), mix).numpy()
+        assert (y <= upper_bound(q, mix) + TOLERANCE).all()
+    assert upper_bound(q, "linear")[0] == 0.0 and upper_bound(q, "logit")[0] > 0

@@ -17,7 +17,13 @@ def _predict(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     extrinsics = None if args.extrinsics is None else read_extrinsics(args.extrinsics)
     obs = load_observation(args.rgb, args.depth, camera, extrinsics, args.depth_scale)
     result = predict(
-        obs, scorer, args.candidates, args.proposals, args.seed, rgb_candidates=args.rgb_candidates
+        obs,
+        scorer,
+        args.candidates,
+        args.proposals,
+        args.seed,
+        rgb_candidates=args.rgb_candidates,
+        top=args.top,
     )
     doc = {"rgb": args.rgb, "depth": args.depth, **result.to_dict(args.top)}
     if args.overlay:

@@ -27,9 +27,11 @@ def _serve(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         ) from e
     from ecnn.predict import load_scorer
 
-    if args.max_request_mb <= 0 or args.top < 1 or args.candidates < 1 or args.body_timeout <= 0:
+    positive = (args.max_request_mb, args.top, args.candidates, args.body_timeout)
+    if min(positive) <= 0 or args.scoring_threads < 1:
         raise ConfigError(
-            "--max-request-mb, --top, --candidates and --body-timeout must be positive"
+            "--max-request-mb, --top, --candidates, --body-timeout and --scoring-threads must "
+            "be positive"
         )
     token = args.token or os.environ.get("ECNN_TOKEN") or None
     if token is None and not is_loopback(args.host):
@@ -47,6 +49,7 @@ def _serve(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         int(args.max_request_mb * 2**20),
         args.body_timeout,
         token,
+        scoring_threads=args.scoring_threads,
     )
     app = create_app(scorer, settings)
     log.info("serving on http://%s:%d/ (inspector page; OpenAPI page: /docs)", args.host, args.port)
@@ -78,6 +81,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=30.0,
         help="seconds a request's body may take to arrive, else 408 (30)",
+    )
+    p.add_argument(
+        "--scoring-threads",
+        type=int,
+        default=2,
+        help="frames scored at once (2: a second frame fills the cores the first leaves idle)",
     )
     p.add_argument(
         "--token",

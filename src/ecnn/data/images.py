@@ -1,6 +1,7 @@
 """Reading and writing the image files of grasp datasets and depth sensors.
 
-Reads go through Pillow, which decodes the LZW-compressed TIFFs of Jacquard without extra codecs.
+Reads go through Pillow, which decodes the LZW-compressed TIFFs of Jacquard without extra codecs
+(PNG pixels through OpenCV, which decodes them faster to the same values).
 Depth comes as float32 metres (TIFF or ``.npy``) or as 16-bit integer units (PNG, TIFF or
 ``.npy``, millimetres by default, as RealSense tools and ROS drivers record it); 0 and NaN are
 "no reading". Every reader takes a path or the file's bytes (an upload) with the name to report.
@@ -9,7 +10,9 @@ Writes are deterministic (no timestamps or software tags: same array, same bytes
 
 from __future__ import annotations
 
+import contextlib
 import io
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -38,22 +41,51 @@ def _where(source: Source, name: str | Path | None) -> Path:
     return Path("<upload>") if isinstance(source, bytes) else Path(source)
 
 
-def _open(source: Source, name: str | Path | None = None) -> Image.Image:
-    where = _where(source, name)
-    if not isinstance(source, bytes) and not Path(source).is_file():
-        raise ImageError("file not found", where)
+@contextlib.contextmanager
+def _reading(where: Path) -> Iterator[None]:
+    """Pillow's and the codecs' errors as ImageError naming the file."""
     try:
-        image = Image.open(io.BytesIO(source) if isinstance(source, bytes) else source)
-        if image.width * image.height > MAX_PIXELS:
-            raise ImageError(
-                f"{image.width}x{image.height} pixels is more than {MAX_PIXELS}", where
-            )
-        image.load()
+        yield
     except UnidentifiedImageError as e:
         raise ImageError("cannot read image: unknown or corrupt image format", where) from e
     except (OSError, ValueError, SyntaxError, EOFError, Image.DecompressionBombError) as e:
         raise ImageError(f"cannot read image: {e}", where) from e
+
+
+def _open(source: Source, name: str | Path | None = None) -> Image.Image:
+    """The image's header (format, mode, size), pixels not yet decoded (see :func:`_pixels`)."""
+    where = _where(source, name)
+    if not isinstance(source, bytes) and not Path(source).is_file():
+        raise ImageError("file not found", where)
+    with _reading(where):
+        image = Image.open(io.BytesIO(source) if isinstance(source, bytes) else source)
+    if image.width * image.height > MAX_PIXELS:
+        raise ImageError(f"{image.width}x{image.height} pixels is more than {MAX_PIXELS}", where)
     return image
+
+
+_FAST_PNG = {"RGB": (3, np.uint8), "L": (2, np.uint8), "I;16": (2, np.uint16)}
+"""Pillow modes of PNGs that OpenCV decodes to the same values: array rank and dtype."""
+
+
+def _pixels(image: Image.Image, source: Source, where: Path) -> np.ndarray:
+    """The decoded pixels of an opened image: a PNG through OpenCV's decoder (2-3x as fast as
+    Pillow's, the same lossless values), anything else, or a PNG OpenCV reads otherwise
+    (transparency, 16-bit colour), through Pillow."""
+    want = _FAST_PNG.get(image.mode) if image.format == "PNG" else None
+    if want is not None and "transparency" not in image.info:
+        data = source if isinstance(source, bytes) else Path(source).read_bytes()
+        pixels = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        if (
+            pixels is not None
+            and (pixels.ndim, pixels.dtype) == want
+            and pixels.shape[:2] == (image.height, image.width)
+            and (pixels.ndim == 2 or pixels.shape[2] == 3)
+        ):
+            return cv2.cvtColor(pixels, cv2.COLOR_BGR2RGB) if pixels.ndim == 3 else pixels
+    with _reading(where):
+        image.load()
+    return np.asarray(image)
 
 
 def read_rgb(source: Source, name: str | Path | None = None) -> np.ndarray:
@@ -66,7 +98,7 @@ def read_rgb(source: Source, name: str | Path | None = None) -> np.ndarray:
             f"with {len(image.getbands())} channel(s)",
             p,
         )
-    return np.asarray(image, dtype=np.uint8).copy()
+    return np.array(_pixels(image, source, p), dtype=np.uint8)
 
 
 def read_mask(path: str | Path) -> np.ndarray:
@@ -75,7 +107,7 @@ def read_mask(path: str | Path) -> np.ndarray:
     image = _open(p)
     if len(image.getbands()) != 1:
         raise ImageError(f"a mask must have 1 channel, got {len(image.getbands())}", p)
-    return np.asarray(image) > 0
+    return _pixels(image, p, p) > 0
 
 
 def _depth_array(source: Source, where: Path) -> np.ndarray:
@@ -95,7 +127,7 @@ def _depth_array(source: Source, where: Path) -> np.ndarray:
             f"{image.mode!r} with {len(image.getbands())} channel(s)",
             where,
         )
-    return np.asarray(image)
+    return _pixels(image, source, where)
 
 
 def read_depth(

@@ -111,12 +111,8 @@ class AngleReadout(MapsReadout):
         self, outputs: tuple[torch.Tensor, ...], transforms: Sequence[ImageTransform]
     ) -> list[AngleMaps]:
         """Post-process ``(logits, widths)`` outputs ``(B, K, S, S)``, one per transform."""
-        logits, widths = (o.float().numpy() for o in outputs[:2])
-        quality = np.negative(logits)  # the sigmoid, in place on one float32 copy
-        with np.errstate(over="ignore"):  # exp(-logit) overflows to inf: quality 0, as it is
-            np.exp(quality, out=quality)
-        quality += 1.0
-        np.divide(1.0, quality, out=quality)
+        quality = torch.sigmoid(outputs[0].float()).numpy()  # torch's: 2.5x numpy's
+        widths = outputs[1].float().numpy()
         result = []
         for i, t in enumerate(transforms):
             q = gaussian(np.ascontiguousarray(quality[i].transpose(1, 2, 0)), self.quality_sigma)

@@ -6,7 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from ecnn.errors import ConfigError
-from ecnn.gating.base import Gate, combine
+from ecnn.gating.base import Gate, combine, top_within_bound, upper_bound
 from ecnn.gating.cnn import GraspImageGate, ImageGate, OpinionGate
 from ecnn.gating.simple import AverageGate, ConstantGate
 
@@ -22,4 +22,4 @@ def create(kind: str, n_experts: int, **config: Any) -> Gate:
     return GATES[kind](n_experts, **config)
 
 
-__all__ = ["GATES", "Gate", "combine", "create"]
+__all__ = ["GATES", "Gate", "combine", "create", "top_within_bound", "upper_bound"]

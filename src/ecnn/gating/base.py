@@ -8,8 +8,10 @@ geometric pooling of the odds: a confident expert is not averaged away by undeci
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from typing import Any, ClassVar
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -62,3 +64,38 @@ def combine(weights: torch.Tensor, qualities: torch.Tensor, mix: str = "linear")
     if mix != "logit":
         raise ValueError(f"mix must be one of {MIXES}, got {mix!r}")
     return torch.sigmoid((weights * torch.logit(qualities, eps=EPS)).sum(dim=-1))
+
+
+TOLERANCE = 1e-6
+"""How far a combined quality may exceed its bound by rounding (float32 weights sum to 1 within
+about 1e-7)."""
+
+
+def upper_bound(qualities: np.ndarray, mix: str = "linear") -> np.ndarray:
+    """The highest ensemble quality any weights can give each grasp ``(N,)``: its best expert's
+    quality (the weights sum to 1; the logit mix clips qualities at ``EPS``)."""
+    best = np.asarray(qualities, dtype=np.float64).max(axis=1)
+    return best if mix == "linear" else np.maximum(best, EPS)
+
+
+def top_within_bound(
+    bound: np.ndarray, evaluate: Callable[[np.ndarray], np.ndarray], top: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The indices of the ``top`` largest values, best first (ties in index order, as a stable
+    sort of all of them), and those values, where ``evaluate(indices)`` gives the values and
+    ``bound`` caps each: an index is evaluated only while its bound could still reach the
+    ``top``."""
+    order = np.argsort(-bound, kind="stable")
+    values = np.full(len(bound), -np.inf)
+    done = np.zeros(len(bound), dtype=bool)
+    batch = order[: max(4 * top, 16)]
+    while len(batch):
+        values[batch] = evaluate(batch)
+        done[batch] = True
+        known = np.sort(values[done])
+        kth = known[-top] if len(known) >= top else -np.inf
+        rest = order[~done[order]]
+        batch = rest[bound[rest] >= kth - TOLERANCE]
+    found = np.flatnonzero(done)
+    best = found[np.argsort(-values[found], kind="stable")][:top]
+    return best, values[best]

@@ -1,11 +1,13 @@
 """The grasp service as an ASGI app (FastAPI). One scorer is loaded at start and shared.
 
 Requests are served concurrently: uploads are read on the event loop, decoding, undistortion and
-the JSON document are built in worker threads, and scoring runs on one dedicated thread, one
-request at a time: an ensemble call sets torch's (process-wide) thread count and already spreads
-its experts over the cores, and torch's per-thread state, made again on every new thread, made
-the resident memory grow (GQ-CNN, 30 calls: 569-683 MB from fresh threads, a flat 481 MB from
-one thread).
+the JSON document are built in worker threads, and scoring runs on a fixed set of dedicated
+threads (``scoring_threads``, default 2), one frame each: an ensemble already spreads one
+frame's experts over the cores, and a second frame in flight fills the gaps of the first one's
+serial parts (sampling, the gate's last grasps, the proposals), so two clients get more frames
+per second than one. The threads live as long as the app: torch's per-thread state, made again
+on every new thread, made the resident memory grow (GQ-CNN, 30 calls: 569-683 MB from fresh
+threads, a flat 481 MB from one thread).
 Bad input gets a 4xx whose ``error`` is the message ``ecnn predict`` prints for it.
 """
 
@@ -30,7 +32,7 @@ from starlette.exceptions import HTTPException
 from ecnn.camera_files import read_camera, read_extrinsics
 from ecnn.data.sample import Sample
 from ecnn.ensemble import Ensemble
-from ecnn.errors import EcnnError
+from ecnn.errors import ConfigError, EcnnError
 from ecnn.experts.base import Expert
 from ecnn.explain import combiner_name, quality_maps
 from ecnn.explain import explain as explain_document
@@ -56,7 +58,8 @@ def bundled_examples() -> Path | None:
 @dataclass(frozen=True)
 class ServeSettings:
     """How ``/grasps`` samples and reports, the largest request accepted, how long its body may
-    take to arrive, the API token (None: open) and the folder of example image sets."""
+    take to arrive, the API token (None: open), the folder of example image sets and how many
+    frames are scored at once."""
 
     candidates: int = 200
     proposals: int = 5
@@ -66,6 +69,7 @@ class ServeSettings:
     body_timeout_s: float = 30.0
     token: str | None = None
     examples: Path | None = field(default_factory=bundled_examples)
+    scoring_threads: int = 2
 
 
 def example_sets(folder: Path | None) -> list[dict[str, Any]]:
@@ -90,7 +94,9 @@ def create_app(scorer: Ensemble | Expert, settings: ServeSettings | None = None)
     """The service around an already loaded ensemble or expert."""
     s = settings or ServeSettings()
     combiner = combiner_name(scorer)
-    scoring = ThreadPoolExecutor(1, thread_name_prefix="ecnn-scoring")
+    if s.scoring_threads < 1:
+        raise ConfigError(f"--scoring-threads must be at least 1, got {s.scoring_threads}")
+    scoring = ThreadPoolExecutor(s.scoring_threads, thread_name_prefix="ecnn-scoring")
     counts = {"requests": 0, "errors": 0}
     started = time.monotonic()
 
@@ -163,9 +169,11 @@ def create_app(scorer: Ensemble | Expert, settings: ServeSettings | None = None)
         ext = None if extrinsics is None else read_extrinsics(extrinsics[1], extrinsics[0])
         return load_observation(rgb[1], depth[1], cam, ext, depth_scale, names=(rgb[0], depth[0]))
 
-    def score(obs: Sample, explained: bool, clock: Clock) -> tuple[Prediction, dict | None]:
+    def score(
+        obs: Sample, top: int, explained: bool, clock: Clock
+    ) -> tuple[Prediction, dict | None]:
         clock.lap("wait")
-        result = predict(obs, scorer, s.candidates, s.proposals, s.seed)
+        result = predict(obs, scorer, s.candidates, s.proposals, s.seed, top=top)
         clock.lap("score")
         maps = quality_maps(obs, scorer) if explained else None
         clock.lap("maps")
@@ -211,8 +219,8 @@ def create_app(scorer: Ensemble | Expert, settings: ServeSettings | None = None)
         obs = await run_in_threadpool(observe, *files, *extra, depth_scale)
         clock.lap("decode")
         loop = asyncio.get_running_loop()
-        result, maps = await loop.run_in_executor(scoring, score, obs, explain, clock)
         top = s.top if top is None else top
+        result, maps = await loop.run_in_executor(scoring, score, obs, top, explain, clock)
         doc = {"rgb": files[0][0], "depth": files[1][0], **result.to_dict(top)}
         if explain:
             doc = await run_in_threadpool(explain_document, doc, obs, result, scorer, maps)

@@ -78,7 +78,7 @@ class BodyDeadline:
     """The whole request body must arrive within ``timeout_s`` of the request's start, else 408.
 
     A client that sends slowly or stops halfway so holds no worker thread (the body is read on
-    the event loop before any is taken) and never the scoring lock, and its connection is
+    the event loop before any is taken) and never a scoring thread, and its connection is
     closed at the deadline. The arrival time is kept as ``request.state.arrived``
     (``time.perf_counter``).
     """

@@ -64,7 +64,7 @@ class Stages(BaseModel):
 
     receive: float = Field(description="the body's upload and form parsing")
     decode: float = Field(description="reading the files, undistortion, hole filling")
-    wait: float = Field(description="waiting for the scoring lock")
+    wait: float = Field(description="waiting for a scoring thread")
     score: float = Field(description="candidates, proposals, experts and gate")
     maps: float = Field(description="the generative experts' quality maps")
     document: float = Field(description="the answer with its images")
