@@ -225,6 +225,11 @@ def test_best_is_the_top_of_the_full_ranking(experts, kind, monkeypatch):
         )
         if kind != "image" and top == 1:
             assert 0 < sum(crops) < len(found)  # the gate saw only the grasps that could count
+    kept, scores = ens.propose(big, big.grasps, k=3, top=5)  # the gate's channels made beside
+    assert np.array_equal(kept.data, grasps[:5].data) and np.allclose(
+        scores.quality, ranked.quality[:5]
+    )
+    assert scores.scored == ranked.scored == len(grasps) > 5
     with pytest.raises(ConfigError, match="top"):
         ens.best(big, found, q, 0)
     ens.close()

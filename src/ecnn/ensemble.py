@@ -56,16 +56,21 @@ function for them."""
 @dataclass
 class EnsembleScore:
     """The combined quality ``(N,)``, each expert's quality ``(N, n)`` and the gate's weights
-    ``(N, n)`` (None for stacking, which has no per-expert weights)."""
+    ``(N, n)`` (None for stacking, which has no per-expert weights); ``scored``: how many grasps
+    the experts scored (more than ``N`` when only the best were kept)."""
 
     quality: np.ndarray
     experts: np.ndarray
     weights: np.ndarray | None
+    scored: int = 0
+
+    def __post_init__(self) -> None:
+        self.scored = self.scored or len(self.quality)
 
     def take(self, order: np.ndarray) -> EnsembleScore:
         """The scores of the grasps at ``order``."""
         w = None if self.weights is None else self.weights[order]
-        return EnsembleScore(self.quality[order], self.experts[order], w)
+        return EnsembleScore(self.quality[order], self.experts[order], w, self.scored)
 
 
 class Ensemble:
@@ -177,9 +182,12 @@ class Ensemble:
         k: int,
         place: Callable[[GraspBatch], GraspBatch] | None = None,
         gate: bool = True,
+        channels: Memo | None = None,
     ) -> tuple[GraspBatch, np.ndarray, torch.Tensor | None]:
         """Every expert's quality on ``candidates`` plus ``k`` proposals per generative expert,
         and (with ``gate``, for a gate that looks at the input) the gate's weights on them.
+        ``channels`` holds the gate's image channels, made in a unit of their own (``gate``
+        False: for the gate's later call).
 
         First units: where ``candidates`` is a function (a sampler), the candidates, then the
         generative experts' maps and proposals beside them. As soon as the candidates are known,
@@ -190,7 +198,8 @@ class Ensemble:
         obs = self._shared(observation)
         n = len(self.experts)
         lazy = callable(candidates)
-        channels = Memo(1)  # the gate's image channels, made once for all its chunks
+        prepare = channels is not None and not gate
+        channels = channels or Memo(1)  # the gate's image channels, made once for all its chunks
         generative = [i for i, e in enumerate(self.experts) if isinstance(e, GenerativeExpert)]
 
         def maps_of(job: Unit) -> Any:
@@ -223,6 +232,12 @@ class Ensemble:
         cands: GraspBatch = started[SAMPLER, None].result() if lazy else candidates  # type: ignore[assignment]
         jobs = self._jobs(len(cands), gate)
         scored = self._units.submit(score, jobs)
+        if prepare and self.gate_input != "none":  # behind the chunks: done before the gate runs
+            self._units.submit(
+                lambda job: channels.get("rgbd", lambda: select_channels(obs, "rgbd")),
+                [(n, None)],
+                learn=False,
+            )
         maps: list[Any] = [None] * n
         props: list[GraspBatch] = [GraspBatch.empty()] * n
         pieces: list[list[tuple[int, Any]]] = [[] for _ in range(n + 1)]
@@ -278,6 +293,17 @@ class Ensemble:
         """The indices of the ``top`` best grasps, best first, and their scores: the first
         ``top`` of the full ranking (:meth:`propose`). A crop gate weighs only the grasps that
         could be among them, since an ensemble quality is at most its best expert's."""
+        return self._best(observation, grasps, qualities, top, Memo(1))
+
+    def _best(
+        self,
+        observation: Sample,
+        grasps: GraspBatch,
+        qualities: np.ndarray,
+        top: int,
+        channels: Memo,
+    ) -> tuple[np.ndarray, EnsembleScore]:
+        """:meth:`best`, the gate's image channels shared through ``channels``."""
         if top < 1:
             raise ConfigError(f"top must be at least 1, got {top}")
         if self.gate_input != "crops" or top >= len(grasps):
@@ -287,7 +313,6 @@ class Ensemble:
         q = np.asarray(qualities, dtype=np.float64)
         seen = self.calibration(q) if self.calibration is not None else q
         weights = np.zeros_like(q)
-        channels = Memo(1)
 
         def evaluate(idx: np.ndarray) -> np.ndarray:
             def weigh(job: Unit) -> torch.Tensor:
@@ -303,7 +328,7 @@ class Ensemble:
                 return combine(w, torch.from_numpy(seen[idx]), self.gate.mix).numpy()
 
         order, y = top_within_bound(upper_bound(seen, self.gate.mix), evaluate, top)
-        return order, EnsembleScore(y, q[order], weights[order])
+        return order, EnsembleScore(y, q[order], weights[order], len(grasps))
 
     # --- combining -----------------------------------------------------------------------
     def combine(
@@ -339,17 +364,25 @@ class Ensemble:
         candidates: Candidates,
         k: int = 5,
         place: Callable[[GraspBatch], GraspBatch] | None = None,
+        top: int | None = None,
     ) -> tuple[GraspBatch, EnsembleScore]:
         """Candidates merged with ``k`` proposals per generative expert, all scored, best first.
 
         ``candidates`` may be a function that samples them: it then runs beside the generative
         experts' maps, which do not need them. ``place`` (e.g.
         :func:`ecnn.sim.sampler.place_grasps`) sets the proposals' gripper depth before they are
-        scored. The returned grasps carry the ensemble quality.
+        scored. The returned grasps carry the ensemble quality. With ``top``, only the ``top``
+        best are returned (the same ones), and a crop gate weighs only the grasps that could be
+        among them (:meth:`best`); its image channels are made beside the experts.
         """
+        if top is not None and self.gate_input == "crops":
+            channels = Memo(1)
+            grasps, q, _ = self._run(observation, candidates, k, place, False, channels)
+            order, ranked = self._best(observation, grasps, q, top, channels)
+            return grasps[order].with_quality(ranked.quality), ranked
         grasps, q, w = self._run(observation, candidates, k, place)
         result = self.combine(observation, grasps, q, w)
-        order = np.argsort(-result.quality, kind="stable")
+        order = np.argsort(-result.quality, kind="stable")[:top]
         ranked = result.take(order)
         return grasps[order].with_quality(ranked.quality), ranked
 

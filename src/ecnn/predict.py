@@ -168,14 +168,9 @@ def predict(
     def place(g: GraspBatch) -> GraspBatch:
         return place_grasps(observation.depth, camera, g, widen=True)
 
-    if isinstance(scorer, Ensemble) and top is None:  # the sampler runs beside the maps
-        grasps, scores = scorer.propose(observation, sample, proposals, place)
-        return Prediction(grasps, observation.camera, len(grasps), frame, scores)
-    if isinstance(scorer, Ensemble):
-        grasps, q = scorer.gather(observation, sample, proposals, place)
-        order, scores = scorer.best(observation, grasps, q, top)
-        best = grasps[order].with_quality(scores.quality)
-        return Prediction(best, observation.camera, len(grasps), frame, scores)
+    if isinstance(scorer, Ensemble):  # the sampler runs beside the generative experts' maps
+        grasps, scores = scorer.propose(observation, sample, proposals, place, top)
+        return Prediction(grasps, observation.camera, scores.scored, frame, scores)
     cand = sample()
     if isinstance(scorer, GenerativeExpert):
         maps = scorer.maps(observation)
