@@ -88,22 +88,25 @@ def _pairs(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Indices (i, j) of ``count`` random first points each with one random antipodal partner."""
     i = rng.integers(len(points), size=count)
-    # (count, E) arrays per coordinate: the same arithmetic as a norm and two dot products over
-    # (count, E, 2) arrays, bit for bit, without the strided third axis (half the time)
-    du = points[None, :, 0] - points[i, None, 0]
-    dv = points[None, :, 1] - points[i, None, 1]
-    dist = np.sqrt(du * du + dv * dv)
+    # (count, E) arrays per coordinate, reused in place: the same arithmetic as a norm and two
+    # dot products over (count, E, 2) arrays, bit for bit, in a third of the time
+    du = np.subtract(points[None, :, 0], points[i, None, 0])
+    dv = np.subtract(points[None, :, 1], points[i, None, 1])
+    dist = du * du
+    dist += dv * dv
+    np.sqrt(dist, out=dist)
+    ok = dist >= 2.0
+    ok &= dist <= max_contact * ppm[i, None]
     with np.errstate(divide="ignore", invalid="ignore"):
-        au, av = du / dist, dv / dist
-    first = -(normals[i, 0, None] * au + normals[i, 1, None] * av)
-    second = normals[None, :, 0] * au + normals[None, :, 1] * av
-    ok = (
-        (dist >= 2.0)
-        & (dist <= max_contact * ppm[i, None])
-        & (first >= cos_cone)
-        & (second >= cos_cone)
-    )
-    score = np.where(ok, rng.random(ok.shape), -1.0)
+        au, av = np.divide(du, dist, out=du), np.divide(dv, dist, out=dv)
+    first = normals[i, 0, None] * au  # the first contact's normal against the direction ...
+    first += normals[i, 1, None] * av
+    ok &= first <= -cos_cone  # ... reversed: -(n . a) >= cos exactly when n . a <= -cos
+    second = np.multiply(normals[None, :, 0], au, out=first)
+    second += normals[None, :, 1] * av
+    ok &= second >= cos_cone
+    score = rng.random(ok.shape)
+    score[~ok] = -1.0
     j = np.argmax(score, axis=1)
     keep = score[np.arange(count), j] >= 0
     return i[keep], j[keep]
