@@ -28,9 +28,10 @@ joint-space motions are :class:`ecnn.sim.arm_motion.PandaMotion`'s:
 3. *Close* (simulated): both fingers position-controlled to 0 at the finger force and speed,
    until fingers and object are at rest (at most ``close_steps``). Fingers whose closing cannot
    touch the object (not simulated) or that shut on nothing decide the trial: a failure.
-4. *Lift* straight up to ``lift_m`` above the grasp height the same way (simulated; a lift that
-   leaves the object behind ends as a failure), then *hold* ``hold_steps`` steps, or until
-   fingers and object are at rest (checked as when closing: the held object cannot move on).
+4. *Lift* straight up the same way, along the line to ``lift_m`` above the grasp height but only
+   :data:`LIFT_M` of it (simulated; a lift that leaves the object behind ends as a failure),
+   then *hold* ``hold_steps`` steps, or until fingers and object are at rest (checked as when
+   closing: the held object cannot move on).
 
 Success = the object rose more than ``success_lift_m`` and touches both fingers. An unreachable
 pose, a colliding or unsettled pre-grasp, a lift that does not reach its height (timeouts), a
@@ -72,6 +73,11 @@ SETTLE_STEPS = 480
 """Step budget for settling at the pre-grasp (free space: a timeout there is INVALID)."""
 CONTACT_SETTLE_STEPS = 30
 """Step budget for settling after descending or lifting (contact may hold the arm back)."""
+LIFT_M = 0.12
+"""The arm lifts this far (m), not the settings' ``lift_m``: the first 12 cm of the same line, the
+same motion up to there. A success needs a rise above ``success_lift_m`` (10 cm) at the end of
+the hold; the last 3 cm changed no label of 640 grasps measured and took a sixth of the steps of
+every success (README, "Simulator speed")."""
 LIFT_TOLERANCE = 0.02
 MIN_CLOSE_STEPS = 16
 FINGER_REST = 0.002
@@ -180,21 +186,29 @@ class PandaArm(PandaMotion):
                 return
 
     def lift(self, pose: GripperPose, obj: int) -> bool:
-        """Lift ``lift_m`` straight up; False once the object was left behind."""
+        """Lift :data:`LIFT_M` straight up (the first part of the ``lift_m`` line); False once
+        the object was left behind."""
         s = self.settings
         grasp = self._grasp_point(pose)
-        lifted = grasp + [0.0, 0.0, s.lift_m]
         here = grasp.copy()
         here[2] = tip_frame(self.client, self.body)[0][2]
+        lift_m = min(LIFT_M, s.lift_m)
         current = np.array([st[0] for st in self._joint_states()])
         yaw = self.kinematics.wrist_yaw(grasp, pose.yaw)
-        path = self._line(here, lifted, yaw, start=current)
+        path = self._line(
+            here,
+            grasp + [0.0, 0.0, s.lift_m],
+            yaw,
+            start=current,
+            length=grasp[2] + lift_m - here[2],
+        )
         lift = self._trajectory(path, s.lift_speed)
         _, dropped = self._follow(lift, obj, self._dropped(obj), CHECK_EVERY)
         if dropped:
             return False
         self._settle(path[-1], CONTACT_SETTLE_STEPS, obj)
-        if abs(tip_frame(self.client, self.body)[0][2] - lifted[2]) > LIFT_TOLERANCE:
+        reached = self.kinematics.forward(path[-1])[0][2]
+        if abs(tip_frame(self.client, self.body)[0][2] - reached) > LIFT_TOLERANCE:
             raise TrialAbort("timeout: the arm did not reach its lift height")
         return True
 

@@ -94,12 +94,21 @@ class PandaMotion:
         return target
 
     def _line(
-        self, a: np.ndarray, b: np.ndarray, yaw: float, start: np.ndarray | None
+        self,
+        a: np.ndarray,
+        b: np.ndarray,
+        yaw: float,
+        start: np.ndarray | None,
+        length: float | None = None,
     ) -> list[np.ndarray]:
-        """IK solutions along the straight line a -> b, each seeding the next."""
-        n = max(1, math.ceil(np.linalg.norm(b - a) / WAYPOINT_SPACING))
+        """IK solutions at the waypoints of the straight line a -> b, each seeding the next;
+        with ``length``, only the waypoints within ``length`` metres of ``a``."""
+        norm = float(np.linalg.norm(b - a))
+        n = max(1, math.ceil(norm / WAYPOINT_SPACING))
         path, q = [], start
         for s in np.linspace(0.0, 1.0, n + 1):
+            if length is not None and s * norm > length + 1e-9:
+                break
             q = self.kinematics.solve(a + s * (b - a), yaw, start=q)
             if q is None:
                 raise TrialAbort(f"unreachable: tip at {np.round(a + s * (b - a), 3).tolist()}")
