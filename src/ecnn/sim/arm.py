@@ -83,7 +83,8 @@ MIN_CLOSE_STEPS = 16
 FINGER_REST = 0.002
 OBJECT_REST = 0.01
 """Closing ends once both fingers move slower than FINGER_REST (m/s) and the object slower than
-OBJECT_REST (m/s), at the earliest after MIN_CLOSE_STEPS steps; so does the hold."""
+OBJECT_REST (m/s), at the earliest after MIN_CLOSE_STEPS steps. The hold ends the same way once
+the object is at rest in the grip (:meth:`PandaArm._held`)."""
 
 
 @dataclass(frozen=True)
@@ -213,11 +214,11 @@ class PandaArm(PandaMotion):
         return True
 
     def hold(self, obj: int) -> None:
-        """Hold ``hold_steps`` steps, or until fingers and object are at rest (with the arm
-        holding still, nothing is left to move it; no label changed on the 320 grasps measured)."""
+        """Hold ``hold_steps`` steps, or until the object is at rest in the grip (with the arm
+        holding still, nothing is left to move it in the fingers)."""
         for k in range(1, self.settings.hold_steps + 1):
             self._step(obj)
-            if k >= MIN_CLOSE_STEPS and k % CHECK_EVERY == 0 and self._closed(obj):
+            if k >= MIN_CLOSE_STEPS and k % CHECK_EVERY == 0 and self._held(obj):
                 break
         self._check(obj)
 
@@ -231,6 +232,26 @@ class PandaArm(PandaMotion):
         fingers = p.getJointStates(self.body, self.fingers, physicsClientId=self.client)
         speed = math.hypot(*p.getBaseVelocity(object_body, physicsClientId=self.client)[0])
         return all(abs(st[1]) < FINGER_REST for st in fingers) and speed < OBJECT_REST
+
+    def _held(self, object_body: int) -> bool:
+        """Whether the object is at rest in the grip: the finger gap changes slower than
+        FINGER_REST and the object moves slower than OBJECT_REST against the fingers' midpoint.
+
+        Both fingers pushing with the same saturated force can glide sideways together with the
+        object between them, at a constant few cm/s that the hold does not damp (measured: two
+        thirds of the holds ran to ``hold_steps``): the grip itself does not change any more.
+        """
+        c = self.client
+        gap_rate = sum(st[1] for st in p.getJointStates(self.body, self.fingers, physicsClientId=c))
+        left, right = (
+            st[6]
+            for st in p.getLinkStates(
+                self.body, self.fingers, computeLinkVelocity=1, physicsClientId=c
+            )
+        )
+        moving = p.getBaseVelocity(object_body, physicsClientId=c)[0]
+        slip = math.dist(moving, [(a + b) / 2 for a, b in zip(left, right, strict=True)])
+        return abs(gap_rate) < FINGER_REST and slip < OBJECT_REST
 
     def _dropped(self, object_body: int) -> Callable[[], bool]:
         """A test that the lifting hand has left the object behind (it cannot succeed any more)."""

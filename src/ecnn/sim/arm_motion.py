@@ -116,18 +116,17 @@ class PandaMotion:
         return path
 
     @staticmethod
-    def _trajectory(path: list[np.ndarray], speed: float) -> list[np.ndarray]:
-        """The configurations streamed step by step through the waypoints ``path`` (its first
-        included) so that the tip moves at ``speed``."""
+    def _trajectory(path: list[np.ndarray], speed: float) -> np.ndarray:
+        """The configurations ``(T, 7)`` streamed step by step through the waypoints ``path``
+        (its first included) so that the tip moves at ``speed``."""
         steps = max(1, round(WAYPOINT_SPACING / speed / TIME_STEP))
-        out = [path[0]]
-        for q0, q1 in itertools.pairwise(path):
-            out += [q0 + (q1 - q0) * (k / steps) for k in range(1, steps + 1)]
-        return out
+        fractions = (np.arange(1, steps + 1) / steps)[:, None]
+        legs = [q0 + (q1 - q0) * fractions for q0, q1 in itertools.pairwise(path)]
+        return np.concatenate([path[0][None, :], *legs])
 
     def _follow(
         self,
-        trajectory: list[np.ndarray],
+        trajectory: np.ndarray,
         check: int | None,
         stop: Callable[[], bool] | None = None,
         every: int = 1,
@@ -147,7 +146,7 @@ class PandaMotion:
                 return here, True
         return trajectory[-1], False
 
-    def _free_descent(self, trajectory: list[np.ndarray], speed: float) -> int:
+    def _free_descent(self, trajectory: np.ndarray, speed: float) -> int:
         """How many steps of the descent ``trajectory`` touch nothing and need no simulation.
 
         Conservative advancement: from a configuration whose links (all but the two that a
