@@ -98,7 +98,6 @@ def run(objects: str, scenes: int, grasps_per_scene: int, seed: int) -> dict:
                     if not e.landed:
                         errors["grasp_mm"].append(e.grasp_mm)
                         errors["grasp_deg"].append(e.grasp_deg)
-            arm.close()
         print(f"scene {index + 1}/{scenes} done", file=sys.stderr)
     table = np.array(rows)
     names = {o.value: o.name.lower() for o in Outcome}

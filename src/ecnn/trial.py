@@ -170,8 +170,6 @@ def run_trials(
                     }
                 )
             executions += len(executed)
-            if hasattr(robot, "close"):
-                robot.close()
     result = summarize(
         trials,
         list(scorers),

@@ -29,7 +29,6 @@ def world():
     scene = SimScene(SceneConfig(randomize=False, sensor=None))
     arm = PandaArm(scene.client)
     yield scene, arm
-    arm.close()
     scene.close()
 
 
@@ -151,7 +150,6 @@ def test_parked_arm_is_not_in_the_rendered_image() -> None:
         _, depth_busy, seg_busy = scene.render()
         arm.park()
         rgb, depth, seg = scene.render()
-        arm.close()
     assert (seg_busy == arm.body).any() and not np.array_equal(depth_busy, depth0)
     assert not (seg == arm.body).any()
     np.testing.assert_array_equal(depth, depth0)

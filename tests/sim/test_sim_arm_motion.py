@@ -32,7 +32,6 @@ def cube_world(visual: bool = True) -> tuple[SimScene, PandaArm, int]:
 def world():
     scene, arm, cube = cube_world()
     yield scene, arm, cube
-    arm.close()
     scene.close()
 
 
@@ -74,7 +73,6 @@ def test_without_visual_meshes_the_trials_and_the_images_are_the_same() -> None:
                 results.append(arm.execute(pose, cube))
             runs.append((image, results))
         finally:
-            arm.close()
             scene.close()
     (image, results), (bare_image, bare_results) = runs
     assert results == bare_results  # outcome, rise, steps and reason: the same physics

@@ -26,12 +26,13 @@ joint-space motions are :class:`ecnn.sim.arm_motion.PandaMotion`'s:
    lands on something (a contact pushing up), the arm stops there instead of shoving, as a real
    arm's guarded move does.
 3. *Close* (simulated): both fingers position-controlled to 0 at the finger force and speed,
-   until fingers and object are at rest (at most ``close_steps``). Fingers whose closing cannot
-   touch the object (not simulated) or that shut on nothing decide the trial: a failure.
+   until the grip is at rest: fingers and object no longer move against each other (at most
+   ``close_steps``). Fingers whose closing cannot touch the object (not simulated) or that shut
+   on nothing decide the trial: a failure.
 4. *Lift* straight up the same way, along the line to ``lift_m`` above the grasp height but only
    :data:`LIFT_M` of it (simulated; a lift that leaves the object behind ends as a failure),
-   then *hold* ``hold_steps`` steps, or until fingers and object are at rest (checked as when
-   closing: the held object cannot move on).
+   then *hold* ``hold_steps`` steps, or until the grip is at rest (checked as when closing: the
+   held object cannot move on).
 
 Success = the object rose more than ``success_lift_m`` and touches both fingers. An unreachable
 pose, a colliding or unsettled pre-grasp, a lift that does not reach its height (timeouts), a
@@ -82,9 +83,9 @@ LIFT_TOLERANCE = 0.02
 MIN_CLOSE_STEPS = 16
 FINGER_REST = 0.002
 OBJECT_REST = 0.01
-"""Closing ends once both fingers move slower than FINGER_REST (m/s) and the object slower than
-OBJECT_REST (m/s), at the earliest after MIN_CLOSE_STEPS steps. The hold ends the same way once
-the object is at rest in the grip (:meth:`PandaArm._held`)."""
+"""Closing and the hold end once the grip is at rest (:meth:`PandaArm._held`): the finger gap
+changes slower than FINGER_REST (m/s) and the object moves slower than OBJECT_REST (m/s) against
+the fingers, at the earliest after MIN_CLOSE_STEPS steps."""
 
 
 @dataclass(frozen=True)
@@ -179,11 +180,11 @@ class PandaArm(PandaMotion):
         self.last_errors = self.approach(pose, obj)
 
     def close_fingers(self, obj: int) -> None:
-        """Close the fingers until they and the object have stopped (at most ``close_steps``)."""
+        """Close the fingers until the grip is at rest (:meth:`_held`; at most ``close_steps``)."""
         self._fingers(0.0)
         for k in range(1, self.settings.close_steps + 1):
             self._step(obj)
-            if k >= MIN_CLOSE_STEPS and k % CHECK_EVERY == 0 and self._closed(obj):
+            if k >= MIN_CLOSE_STEPS and k % CHECK_EVERY == 0 and self._held(obj):
                 return
 
     def lift(self, pose: GripperPose, obj: int) -> bool:
@@ -214,8 +215,8 @@ class PandaArm(PandaMotion):
         return True
 
     def hold(self, obj: int) -> None:
-        """Hold ``hold_steps`` steps, or until the object is at rest in the grip (with the arm
-        holding still, nothing is left to move it in the fingers)."""
+        """Hold ``hold_steps`` steps, or until the grip is at rest (with the arm holding still,
+        nothing is left to move the object in the fingers)."""
         for k in range(1, self.settings.hold_steps + 1):
             self._step(obj)
             if k >= MIN_CLOSE_STEPS and k % CHECK_EVERY == 0 and self._held(obj):
@@ -226,16 +227,10 @@ class PandaArm(PandaMotion):
         """The measured pose errors."""
         return f"; {self.last_errors}"
 
-    # --- outcome decided early ------------------------------------------------------------
-    def _closed(self, object_body: int) -> bool:
-        """Whether both fingers and the object have come to rest."""
-        fingers = p.getJointStates(self.body, self.fingers, physicsClientId=self.client)
-        speed = math.hypot(*p.getBaseVelocity(object_body, physicsClientId=self.client)[0])
-        return all(abs(st[1]) < FINGER_REST for st in fingers) and speed < OBJECT_REST
-
+    # --- phases ended early --------------------------------------------------------------
     def _held(self, object_body: int) -> bool:
-        """Whether the object is at rest in the grip: the finger gap changes slower than
-        FINGER_REST and the object moves slower than OBJECT_REST against the fingers' midpoint.
+        """Whether the grip is at rest: the finger gap changes slower than FINGER_REST and the
+        object moves slower than OBJECT_REST against the fingers' midpoint.
 
         Both fingers pushing with the same saturated force can glide sideways together with the
         object between them, at a constant few cm/s that the hold does not damp (measured: two

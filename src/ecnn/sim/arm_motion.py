@@ -24,8 +24,8 @@ from ecnn.sim.ik import (
     HAND_LINK,
     LEFT_FINGER_LINK,
     RIGHT_FINGER_LINK,
-    PandaKinematics,
     load_panda,
+    shared_kinematics,
 )
 from ecnn.sim.outcome import CLEARANCE, TrialAbort, clearance
 from ecnn.sim.scene import TIME_STEP
@@ -68,7 +68,7 @@ class PandaMotion:
         self.client = client
         self.settings = settings or HandSettings()
         self.body = load_panda(client, base_position, visual=visual)
-        self.kinematics = PandaKinematics(base_position)
+        self.kinematics = shared_kinematics(base_position)
         self.fingers = FINGER_JOINTS
         self.steps = 0
         for link in (LEFT_FINGER_LINK, RIGHT_FINGER_LINK):
@@ -80,10 +80,6 @@ class PandaMotion:
                 frictionAnchor=True,
                 physicsClientId=client,
             )
-
-    def close(self) -> None:
-        """Release the private kinematics client (the arm stays in the world)."""
-        self.kinematics.close()
 
     # --- lines and trajectories ----------------------------------------------------------
     @staticmethod

@@ -150,8 +150,6 @@ def simulate_scene(job: Job, index: int) -> Sample:
         for pose in sim.camera.to_world(grasps):
             sim.restore(state)
             results.append(robot.execute(pose, obj.body))
-        if hasattr(robot, "close"):  # the arm holds a private kinematics client
-            robot.close()
     labels = np.array([int(r.outcome) for r in results], dtype=np.int8)
     sample.meta.update(
         seed=[job.seed, index],

@@ -159,6 +159,14 @@ class PandaKinematics:
 
 
 @cache
+def shared_kinematics(base_position: tuple[float, float, float]) -> PandaKinematics:
+    """This process's kinematic twin of an arm at ``base_position``, shared by every such arm:
+    one client for the process's life instead of one per scene (connecting took 11 ms here).
+    Its solutions do not depend on earlier ones: every solve sets the twin to its seed first."""
+    return PandaKinematics(tuple(base_position))
+
+
+@cache
 def panda_urdf_path(visual: bool = True, collision: bool = True) -> Path:
     """pybullet_data's panda.urdf with rigid finger contacts, written once into the temp folder.
 
