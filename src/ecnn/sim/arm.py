@@ -31,8 +31,8 @@ joint-space motions are :class:`ecnn.sim.arm_motion.PandaMotion`'s:
    on nothing decide the trial: a failure.
 4. *Lift* straight up the same way, along the line to ``lift_m`` above the grasp height but only
    :data:`LIFT_M` of it (simulated; a lift that leaves the object behind ends as a failure),
-   then *hold* ``hold_steps`` steps, or until the grip is at rest (checked as when closing: the
-   held object cannot move on).
+   then *hold* the lift's end ``hold_steps`` steps, or until the grip is at rest (checked as
+   when closing, from the lift's end on: the held object cannot move on).
 
 Success = the object rose more than ``success_lift_m`` and touches both fingers. An unreachable
 pose, a colliding or unsettled pre-grasp, a lift that does not reach its height (timeouts), a
@@ -85,7 +85,7 @@ FINGER_REST = 0.002
 OBJECT_REST = 0.01
 """Closing and the hold end once the grip is at rest (:meth:`PandaArm._held`): the finger gap
 changes slower than FINGER_REST (m/s) and the object moves slower than OBJECT_REST (m/s) against
-the fingers, at the earliest after MIN_CLOSE_STEPS steps."""
+the fingers; closing at the earliest after MIN_CLOSE_STEPS steps."""
 
 
 @dataclass(frozen=True)
@@ -189,7 +189,7 @@ class PandaArm(PandaMotion):
 
     def lift(self, pose: GripperPose, obj: int) -> bool:
         """Lift :data:`LIFT_M` straight up (the first part of the ``lift_m`` line); False once
-        the object was left behind."""
+        the object was left behind. The arm is not settled there: the hold does that."""
         s = self.settings
         grasp = self._grasp_point(pose)
         here = grasp.copy()
@@ -208,18 +208,18 @@ class PandaArm(PandaMotion):
         _, dropped = self._follow(lift, obj, self._dropped(obj), CHECK_EVERY)
         if dropped:
             return False
-        self._settle(path[-1], CONTACT_SETTLE_STEPS, obj)
         reached = self.kinematics.forward(path[-1])[0][2]
         if abs(tip_frame(self.client, self.body)[0][2] - reached) > LIFT_TOLERANCE:
             raise TrialAbort("timeout: the arm did not reach its lift height")
         return True
 
     def hold(self, obj: int) -> None:
-        """Hold ``hold_steps`` steps, or until the grip is at rest (with the arm holding still,
-        nothing is left to move the object in the fingers)."""
+        """Hold the lift's end ``hold_steps`` steps, or until the grip is at rest (tested every
+        CHECK_EVERY steps: with the arm holding still, nothing is left to move the object in the
+        fingers)."""
         for k in range(1, self.settings.hold_steps + 1):
             self._step(obj)
-            if k >= MIN_CLOSE_STEPS and k % CHECK_EVERY == 0 and self._held(obj):
+            if k % CHECK_EVERY == 0 and self._held(obj):
                 break
         self._check(obj)
 
