@@ -91,7 +91,7 @@ class PandaKinematics:
         self.max_rounds = max_rounds
         self.client = p.connect(p.DIRECT)
         self.body = load_panda(self.client, base_position, visual=False, collision=False)
-        self._at: np.ndarray | None = None  # the configuration the twin is in
+        self._at: list[float] | None = None  # the configuration the twin is in
         self._finalizer = weakref.finalize(self, p.disconnect, physicsClientId=self.client)
 
     def close(self) -> None:
@@ -117,10 +117,12 @@ class PandaKinematics:
 
     def _put(self, q: np.ndarray) -> None:
         """Set the twin's joints to ``q`` (nothing to do where it already is)."""
-        if self._at is None or not np.array_equal(self._at, q):
-            angles = [[float(a)] for a in q]
-            p.resetJointStatesMultiDof(self.body, ARM_JOINTS, angles, physicsClientId=self.client)
-            self._at = np.array(q, dtype=np.float64)
+        angles = np.asarray(q, dtype=np.float64).tolist()
+        if angles != self._at:
+            p.resetJointStatesMultiDof(
+                self.body, ARM_JOINTS, [[a] for a in angles], physicsClientId=self.client
+            )
+            self._at = angles
 
     def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tip frame (position, rotation) of arm configuration ``q`` (7 joints)."""
@@ -138,13 +140,14 @@ class PandaKinematics:
         target = np.asarray(position, dtype=np.float64)
         rot = top_down_rotation(yaw)
         quat = top_down_quaternion(yaw)
+        hand = (target - TIP_OFFSET * rot[:, 2]).tolist()
         q = self.seed(target, yaw) if start is None else np.asarray(start, dtype=np.float64)
         for _ in range(self.max_rounds):
             self._put(q)  # the solver starts from the twin's configuration
             full = p.calculateInverseKinematics(
                 self.body,
                 HAND_LINK,
-                (target - TIP_OFFSET * rot[:, 2]).tolist(),
+                hand,
                 quat,
                 jointDamping=[0.01] * 9,
                 maxNumIterations=100,
