@@ -32,6 +32,7 @@ import pybullet
 
 import ecnn.sim.generate as generate
 from ecnn.sim.generate import Job, simulate_scene
+from ecnn.sim.ik import PandaKinematics
 from ecnn.sim.objects import parse_objects
 from ecnn.sim.scene import SimScene
 
@@ -109,12 +110,12 @@ def instrumented(job: Job, watch: Stopwatch) -> Iterator[None]:
     def robot(name: str, client: int, visual: bool) -> Any:
         made = watch.timed("robot_load", make_robot)(name, client, visual)
         made.execute = watch.trial(made.execute)
-        if hasattr(made, "kinematics"):
-            made.kinematics.solve = watch.timed("trial_ik", made.kinematics.solve)
         return made
 
     patches = [
         mock.patch.object(generate, "_robot", robot),
+        # the class's: every arm of the process shares one kinematic twin
+        mock.patch.object(PandaKinematics, "solve", watch.timed("trial_ik", PandaKinematics.solve)),
         mock.patch.object(pybullet, "stepSimulation", watch.step(pybullet.stepSimulation)),
         mock.patch.object(SimScene, "drop", watch.timed("drop", SimScene.drop)),
         mock.patch.object(SimScene, "randomize", watch.timed("appearance", SimScene.randomize)),

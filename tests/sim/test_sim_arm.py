@@ -9,7 +9,7 @@ import pybullet as p
 import pytest
 
 from ecnn.camera import GripperPose
-from ecnn.sim.arm import PandaArm, TrialAbort
+from ecnn.sim.arm import LIFT_M, PandaArm, TrialAbort
 from ecnn.sim.hand import TIP_OFFSET, HandSettings
 from ecnn.sim.ik import HAND_LINK, LEFT_FINGER_LINK, RIGHT_FINGER_LINK
 from ecnn.sim.objects import parse_objects
@@ -102,7 +102,7 @@ def test_grasp_on_the_cube_succeeds(world, cube) -> None:
     pose = GripperPose(np.array([*CUBE_AT, 0.015]), CUBE_YAW + np.pi / 2, 0.06)
     result = arm.execute(pose, cube)
     assert result.outcome is Outcome.SUCCESS, result
-    assert result.lift_m > 0.1
+    assert result.lift_m == pytest.approx(LIFT_M, abs=0.005)  # held without slipping
     errors = arm.last_errors
     assert errors.pre_grasp_mm < 5.0 and errors.grasp_mm < 5.0 and errors.grasp_deg < 3.0
 
@@ -156,14 +156,18 @@ def test_parked_arm_is_not_in_the_rendered_image() -> None:
     np.testing.assert_array_equal(rgb, rgb0)
 
 
-def test_misses_are_decided_without_lifting(world, cube) -> None:
+def test_misses_are_decided_without_lifting(world, cube, monkeypatch) -> None:
     _, arm = world
+
+    def lift(pose: GripperPose, obj: int) -> bool:
+        raise AssertionError("lifted")
+
+    monkeypatch.setattr(arm, "lift", lift)
     far = GripperPose(np.array([CUBE_AT[0] + 0.14, CUBE_AT[1], 0.015]), CUBE_YAW, 0.06)
     near = GripperPose(np.array([CUBE_AT[0] + 0.09, CUBE_AT[1], 0.015]), CUBE_YAW, 0.06)
     for pose, why in ((far, "closing the fingers cannot touch it"), (near, "shut on nothing")):
         result = arm.execute(pose, cube)
         assert result.outcome is Outcome.FAILURE and why in result.reason
-        assert result.steps < SETTINGS.hold_steps + 120  # no lift (120 steps) and no hold
 
 
 def test_the_hold_ends_once_the_held_cube_is_at_rest(world, cube) -> None:
@@ -179,3 +183,34 @@ def test_the_hold_ends_once_the_held_cube_is_at_rest(world, cube) -> None:
     assert all(r.outcome is Outcome.SUCCESS for r in results), results
     assert results[0].steps == results[1].steps  # ended by the rest test, not by the count
     assert results[0].lift_m == pytest.approx(results[1].lift_m)
+
+
+def test_a_grip_gliding_sideways_with_the_cube_is_at_rest(world, cube) -> None:
+    scene, arm = world
+    c = scene.client
+    pose = GripperPose(np.array([*CUBE_AT, 0.015]), CUBE_YAW + np.pi / 2, 0.06)
+    arm.reach(pose, cube)
+    arm.close_fingers(cube)
+    assert arm._held(cube)
+
+    def glide(left: float, right: float, extra: tuple[float, float, float]) -> bool:
+        for joint, speed in zip(arm.fingers, (left, right), strict=True):
+            q = p.getJointState(arm.body, joint, physicsClientId=c)[0]
+            p.resetJointState(arm.body, joint, q, speed, physicsClientId=c)
+        fingers = p.getLinkStates(
+            arm.body,
+            arm.fingers,
+            computeLinkVelocity=1,
+            computeForwardKinematics=1,
+            physicsClientId=c,
+        )
+        mid = (np.array(fingers[0][6]) + np.array(fingers[1][6])) / 2
+        p.resetBaseVelocity(cube, (mid + extra).tolist(), [0.0, 0.0, 0.0], physicsClientId=c)
+        return arm._held(cube)
+
+    # one finger opening as fast as the other closes, the cube moving with them: the grip is
+    # at rest (its absolute speed, 3 cm/s, is three times OBJECT_REST)
+    assert glide(0.03, -0.03, (0.0, 0.0, 0.0))
+    assert not glide(0.03, -0.03, (0.0, 0.0, 0.02))  # the cube slips against the fingers
+    assert not glide(0.01, 0.01, (0.0, 0.0, 0.0))  # the fingers open
+    arm.park()

@@ -8,7 +8,7 @@ import pytest
 
 from ecnn.camera import GripperPose
 from ecnn.sim.arm import PandaArm
-from ecnn.sim.arm_motion import STATIC_LINKS
+from ecnn.sim.arm_motion import STATIC_LINKS, WAYPOINT_SPACING
 from ecnn.sim.hand import HandSettings
 from ecnn.sim.outcome import CLEARANCE, clearance
 from ecnn.sim.scene import TIME_STEP, SceneConfig, SimScene
@@ -51,6 +51,18 @@ def test_the_descent_is_simulated_from_where_the_hand_nears_the_cube(world) -> N
     assert gaps[-1] < CLEARANCE + 2 * 2 * speed * TIME_STEP  # and it goes as far as allowed
     assert skipped * speed * TIME_STEP > 0.03  # most of the way from 9.5 cm to the 5 cm top
     arm.park()
+
+
+def test_a_line_cut_to_a_length_is_the_start_of_the_whole_line(world) -> None:
+    _, arm, _ = world
+    a, b = np.array([*CUBE_AT, 0.02]), np.array([*CUBE_AT, 0.17])
+    yaw = arm.kinematics.wrist_yaw(a, CUBE_YAW)
+    whole = arm._line(a, b, yaw, start=None)
+    part = arm._line(a, b, yaw, start=None, length=0.13)
+    assert len(part) < len(whole)
+    np.testing.assert_array_equal(np.array(part), np.array(whole[: len(part)]))
+    end = arm.kinematics.forward(part[-1])[0][2]  # the last waypoint within 13 cm of a
+    assert a[2] + 0.13 - WAYPOINT_SPACING < end <= a[2] + 0.13 + 1e-3
 
 
 def test_without_visual_meshes_the_trials_and_the_images_are_the_same() -> None:

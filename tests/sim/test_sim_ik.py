@@ -13,6 +13,7 @@ from ecnn.sim.ik import (
     UPPER,
     PandaKinematics,
     pose_error,
+    shared_kinematics,
     top_down_quaternion,
     top_down_rotation,
 )
@@ -89,3 +90,11 @@ def test_solutions_reach_the_camera_workspace_at_any_yaw(kinematics) -> None:
 
 def test_out_of_reach_gives_none(kinematics) -> None:
     assert kinematics.solve(np.array([1.0, 0.0, 0.05]), 0.0) is None
+
+
+def test_the_shared_twin_solves_as_a_fresh_one(kinematics) -> None:
+    shared = shared_kinematics((-0.5, 0.0, 0.0))
+    assert shared is shared_kinematics((-0.5, 0.0, 0.0))
+    target, yaw = np.array([0.1, -0.1, 0.05]), 0.7
+    shared.solve(np.array([-0.1, 0.15, 0.2]), -1.0)  # leaves the twin elsewhere
+    np.testing.assert_array_equal(shared.solve(target, yaw), kinematics.solve(target, yaw))

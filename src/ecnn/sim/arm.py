@@ -73,12 +73,12 @@ PARK = np.array([0.0, -1.3, 0.0, -2.9, 0.0, 1.6, math.pi / 4])
 SETTLE_STEPS = 480
 """Step budget for settling at the pre-grasp (free space: a timeout there is INVALID)."""
 CONTACT_SETTLE_STEPS = 30
-"""Step budget for settling after descending or lifting (contact may hold the arm back)."""
-LIFT_M = 0.12
-"""The arm lifts this far (m), not the settings' ``lift_m``: the first 12 cm of the same line, the
-same motion up to there. A success needs a rise above ``success_lift_m`` (10 cm) at the end of
-the hold; the last 3 cm changed no label of 640 grasps measured and took a sixth of the steps of
-every success (README, "Simulator speed")."""
+"""Step budget for settling after the descent (contact may hold the arm back)."""
+LIFT_M = 0.13
+"""The arm lifts this far (m), not the settings' ``lift_m``: the first 13 cm of the same line, the
+same motion up to there. A success needs a rise above ``success_lift_m`` (10 cm) after the hold;
+lifting 13 rather than 15 cm saves an eighth of a success's steps and changed 4 of 640 labels
+measured (README, "Simulator speed")."""
 LIFT_TOLERANCE = 0.02
 MIN_CLOSE_STEPS = 16
 FINGER_REST = 0.002
