@@ -77,8 +77,8 @@ CONTACT_SETTLE_STEPS = 30
 LIFT_M = 0.13
 """The arm lifts this far (m), not the settings' ``lift_m``: the first 13 cm of the same line, the
 same motion up to there. A success needs a rise above ``success_lift_m`` (10 cm) after the hold;
-lifting 13 rather than 15 cm saves an eighth of a success's steps and changed 4 of 640 labels
-measured (README, "Simulator speed")."""
+lifting 13 rather than 15 cm saves 16 steps of each success and changed 4 of 640 labels measured
+(README, "Simulator speed")."""
 LIFT_TOLERANCE = 0.02
 MIN_CLOSE_STEPS = 16
 FINGER_REST = 0.002

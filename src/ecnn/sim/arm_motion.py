@@ -68,7 +68,7 @@ class PandaMotion:
         self.client = client
         self.settings = settings or HandSettings()
         self.body = load_panda(client, base_position, visual=visual)
-        self.kinematics = shared_kinematics(base_position)
+        self.kinematics = shared_kinematics(tuple(base_position))
         self.fingers = FINGER_JOINTS
         self.steps = 0
         for link in (LEFT_FINGER_LINK, RIGHT_FINGER_LINK):

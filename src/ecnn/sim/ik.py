@@ -166,7 +166,7 @@ def shared_kinematics(base_position: tuple[float, float, float]) -> PandaKinemat
     """This process's kinematic twin of an arm at ``base_position``, shared by every such arm:
     one client for the process's life instead of one per scene (connecting took 11 ms here).
     Its solutions do not depend on earlier ones: every solve sets the twin to its seed first."""
-    return PandaKinematics(tuple(base_position))
+    return PandaKinematics(base_position)
 
 
 @cache
