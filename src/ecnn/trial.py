@@ -179,8 +179,6 @@ def run_trials(
                     }
                 )
             executions += len(executed)
-            if hasattr(robot, "close"):
-                robot.close()
     result = summarize(
         trials,
         list(scorers),

@@ -26,11 +26,13 @@ joint-space motions are :class:`ecnn.sim.arm_motion.PandaMotion`'s:
    lands on something (a contact pushing up), the arm stops there instead of shoving, as a real
    arm's guarded move does.
 3. *Close* (simulated): both fingers position-controlled to 0 at the finger force and speed,
-   until fingers and object are at rest (at most ``close_steps``). Fingers whose closing cannot
-   touch the object (not simulated) or that shut on nothing decide the trial: a failure.
-4. *Lift* straight up to ``lift_m`` above the grasp height the same way (simulated; a lift that
-   leaves the object behind ends as a failure), then *hold* ``hold_steps`` steps, or until
-   fingers and object are at rest (checked as when closing: the held object cannot move on).
+   until the grip is at rest: fingers and object no longer move against each other (at most
+   ``close_steps``). Fingers whose closing cannot touch the object (not simulated) or that shut
+   on nothing decide the trial: a failure.
+4. *Lift* straight up the same way, along the line to ``lift_m`` above the grasp height but only
+   :data:`LIFT_M` of it (simulated; a lift that leaves the object behind ends as a failure),
+   then *hold* the lift's end ``hold_steps`` steps, or until the grip is at rest (checked as
+   when closing, from the lift's end on: the held object cannot move on).
 
 Success = the object rose more than ``success_lift_m`` and touches both fingers. An unreachable
 pose, a colliding or unsettled pre-grasp, a lift that does not reach its height (timeouts), a
@@ -71,13 +73,19 @@ PARK = np.array([0.0, -1.3, 0.0, -2.9, 0.0, 1.6, math.pi / 4])
 SETTLE_STEPS = 480
 """Step budget for settling at the pre-grasp (free space: a timeout there is INVALID)."""
 CONTACT_SETTLE_STEPS = 30
-"""Step budget for settling after descending or lifting (contact may hold the arm back)."""
+"""Step budget for settling after the descent (contact may hold the arm back)."""
+LIFT_M = 0.13
+"""The arm lifts this far (m), not the settings' ``lift_m``: the first 13 cm of the same line, the
+same motion up to there. A success needs a rise above ``success_lift_m`` (10 cm) after the hold;
+lifting 13 rather than 15 cm saves 16 steps of each success and changed 4 of 640 labels measured
+(README, "Simulator speed")."""
 LIFT_TOLERANCE = 0.02
 MIN_CLOSE_STEPS = 16
 FINGER_REST = 0.002
 OBJECT_REST = 0.01
-"""Closing ends once both fingers move slower than FINGER_REST (m/s) and the object slower than
-OBJECT_REST (m/s), at the earliest after MIN_CLOSE_STEPS steps; so does the hold."""
+"""Closing and the hold end once the grip is at rest (:meth:`PandaArm._held`): the finger gap
+changes slower than FINGER_REST (m/s) and the object moves slower than OBJECT_REST (m/s) against
+the fingers; closing at the earliest after MIN_CLOSE_STEPS steps."""
 
 
 @dataclass(frozen=True)
@@ -172,38 +180,46 @@ class PandaArm(PandaMotion):
         self.last_errors = self.approach(pose, obj)
 
     def close_fingers(self, obj: int) -> None:
-        """Close the fingers until they and the object have stopped (at most ``close_steps``)."""
+        """Close the fingers until the grip is at rest (:meth:`_held`; at most ``close_steps``)."""
         self._fingers(0.0)
         for k in range(1, self.settings.close_steps + 1):
             self._step(obj)
-            if k >= MIN_CLOSE_STEPS and k % CHECK_EVERY == 0 and self._closed(obj):
+            if k >= MIN_CLOSE_STEPS and k % CHECK_EVERY == 0 and self._held(obj):
                 return
 
     def lift(self, pose: GripperPose, obj: int) -> bool:
-        """Lift ``lift_m`` straight up; False once the object was left behind."""
+        """Lift :data:`LIFT_M` straight up (the first part of the ``lift_m`` line); False once
+        the object was left behind. The arm is not settled there: the hold does that."""
         s = self.settings
         grasp = self._grasp_point(pose)
-        lifted = grasp + [0.0, 0.0, s.lift_m]
         here = grasp.copy()
         here[2] = tip_frame(self.client, self.body)[0][2]
+        lift_m = min(LIFT_M, s.lift_m)
         current = np.array([st[0] for st in self._joint_states()])
         yaw = self.kinematics.wrist_yaw(grasp, pose.yaw)
-        path = self._line(here, lifted, yaw, start=current)
+        path = self._line(
+            here,
+            grasp + [0.0, 0.0, s.lift_m],
+            yaw,
+            start=current,
+            length=grasp[2] + lift_m - here[2],
+        )
         lift = self._trajectory(path, s.lift_speed)
         _, dropped = self._follow(lift, obj, self._dropped(obj), CHECK_EVERY)
         if dropped:
             return False
-        self._settle(path[-1], CONTACT_SETTLE_STEPS, obj)
-        if abs(tip_frame(self.client, self.body)[0][2] - lifted[2]) > LIFT_TOLERANCE:
+        reached = self.kinematics.forward(path[-1])[0][2]
+        if abs(tip_frame(self.client, self.body)[0][2] - reached) > LIFT_TOLERANCE:
             raise TrialAbort("timeout: the arm did not reach its lift height")
         return True
 
     def hold(self, obj: int) -> None:
-        """Hold ``hold_steps`` steps, or until fingers and object are at rest (with the arm
-        holding still, nothing is left to move it; no label changed on the 320 grasps measured)."""
+        """Hold the lift's end ``hold_steps`` steps, or until the grip is at rest (tested every
+        CHECK_EVERY steps: with the arm holding still, nothing is left to move the object in the
+        fingers)."""
         for k in range(1, self.settings.hold_steps + 1):
             self._step(obj)
-            if k >= MIN_CLOSE_STEPS and k % CHECK_EVERY == 0 and self._closed(obj):
+            if k % CHECK_EVERY == 0 and self._held(obj):
                 break
         self._check(obj)
 
@@ -211,12 +227,26 @@ class PandaArm(PandaMotion):
         """The measured pose errors."""
         return f"; {self.last_errors}"
 
-    # --- outcome decided early ------------------------------------------------------------
-    def _closed(self, object_body: int) -> bool:
-        """Whether both fingers and the object have come to rest."""
-        fingers = p.getJointStates(self.body, self.fingers, physicsClientId=self.client)
-        speed = math.hypot(*p.getBaseVelocity(object_body, physicsClientId=self.client)[0])
-        return all(abs(st[1]) < FINGER_REST for st in fingers) and speed < OBJECT_REST
+    # --- phases ended early --------------------------------------------------------------
+    def _held(self, object_body: int) -> bool:
+        """Whether the grip is at rest: the finger gap changes slower than FINGER_REST and the
+        object moves slower than OBJECT_REST against the fingers' midpoint.
+
+        Both fingers pushing with the same saturated force can glide sideways together with the
+        object between them, at a constant few cm/s that the hold does not damp (measured: two
+        thirds of the holds ran to ``hold_steps``): the grip itself does not change any more.
+        """
+        c = self.client
+        gap_rate = sum(st[1] for st in p.getJointStates(self.body, self.fingers, physicsClientId=c))
+        left, right = (
+            st[6]
+            for st in p.getLinkStates(
+                self.body, self.fingers, computeLinkVelocity=1, physicsClientId=c
+            )
+        )
+        moving = p.getBaseVelocity(object_body, physicsClientId=c)[0]
+        slip = math.dist(moving, [(a + b) / 2 for a, b in zip(left, right, strict=True)])
+        return abs(gap_rate) < FINGER_REST and slip < OBJECT_REST
 
     def _dropped(self, object_body: int) -> Callable[[], bool]:
         """A test that the lifting hand has left the object behind (it cannot succeed any more)."""

@@ -24,8 +24,8 @@ from ecnn.sim.ik import (
     HAND_LINK,
     LEFT_FINGER_LINK,
     RIGHT_FINGER_LINK,
-    PandaKinematics,
     load_panda,
+    shared_kinematics,
 )
 from ecnn.sim.outcome import CLEARANCE, TrialAbort, clearance
 from ecnn.sim.scene import TIME_STEP
@@ -68,7 +68,7 @@ class PandaMotion:
         self.client = client
         self.settings = settings or HandSettings()
         self.body = load_panda(client, base_position, visual=visual)
-        self.kinematics = PandaKinematics(base_position)
+        self.kinematics = shared_kinematics(tuple(base_position))
         self.fingers = FINGER_JOINTS
         self.steps = 0
         for link in (LEFT_FINGER_LINK, RIGHT_FINGER_LINK):
@@ -81,10 +81,6 @@ class PandaMotion:
                 physicsClientId=client,
             )
 
-    def close(self) -> None:
-        """Release the private kinematics client (the arm stays in the world)."""
-        self.kinematics.close()
-
     # --- lines and trajectories ----------------------------------------------------------
     @staticmethod
     def _grasp_point(pose: GripperPose) -> np.ndarray:
@@ -94,12 +90,21 @@ class PandaMotion:
         return target
 
     def _line(
-        self, a: np.ndarray, b: np.ndarray, yaw: float, start: np.ndarray | None
+        self,
+        a: np.ndarray,
+        b: np.ndarray,
+        yaw: float,
+        start: np.ndarray | None,
+        length: float | None = None,
     ) -> list[np.ndarray]:
-        """IK solutions along the straight line a -> b, each seeding the next."""
-        n = max(1, math.ceil(np.linalg.norm(b - a) / WAYPOINT_SPACING))
+        """IK solutions at the waypoints of the straight line a -> b, each seeding the next;
+        with ``length``, only the waypoints within ``length`` metres of ``a``."""
+        norm = float(np.linalg.norm(b - a))
+        n = max(1, math.ceil(norm / WAYPOINT_SPACING))
         path, q = [], start
         for s in np.linspace(0.0, 1.0, n + 1):
+            if length is not None and s * norm > length + 1e-9:
+                break
             q = self.kinematics.solve(a + s * (b - a), yaw, start=q)
             if q is None:
                 raise TrialAbort(f"unreachable: tip at {np.round(a + s * (b - a), 3).tolist()}")
@@ -107,18 +112,17 @@ class PandaMotion:
         return path
 
     @staticmethod
-    def _trajectory(path: list[np.ndarray], speed: float) -> list[np.ndarray]:
-        """The configurations streamed step by step through the waypoints ``path`` (its first
-        included) so that the tip moves at ``speed``."""
+    def _trajectory(path: list[np.ndarray], speed: float) -> np.ndarray:
+        """The configurations ``(T, 7)`` streamed step by step through the waypoints ``path``
+        (its first included) so that the tip moves at ``speed``."""
         steps = max(1, round(WAYPOINT_SPACING / speed / TIME_STEP))
-        out = [path[0]]
-        for q0, q1 in itertools.pairwise(path):
-            out += [q0 + (q1 - q0) * (k / steps) for k in range(1, steps + 1)]
-        return out
+        fractions = (np.arange(1, steps + 1) / steps)[:, None]
+        legs = [q0 + (q1 - q0) * fractions for q0, q1 in itertools.pairwise(path)]
+        return np.concatenate([path[0][None, :], *legs])
 
     def _follow(
         self,
-        trajectory: list[np.ndarray],
+        trajectory: np.ndarray,
         check: int | None,
         stop: Callable[[], bool] | None = None,
         every: int = 1,
@@ -138,7 +142,7 @@ class PandaMotion:
                 return here, True
         return trajectory[-1], False
 
-    def _free_descent(self, trajectory: list[np.ndarray], speed: float) -> int:
+    def _free_descent(self, trajectory: np.ndarray, speed: float) -> int:
         """How many steps of the descent ``trajectory`` touch nothing and need no simulation.
 
         Conservative advancement: from a configuration whose links (all but the two that a
