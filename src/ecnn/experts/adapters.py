@@ -120,7 +120,8 @@ def select_channels(observation: Sample, inputs: str, invalid_depth: str = "inpa
         parts.append(normalise_depth(depth)[None])
     if inputs in ("rgb", "rgbd"):
         parts.append(normalise_rgb(observation.rgb))
-    return np.concatenate(parts, axis=0)
+    out = np.empty((sum(len(p) for p in parts), *observation.depth.shape), np.float32)
+    return np.concatenate(parts, axis=0, out=out)  # C order: crops read it without a copy
 
 
 @dataclass(frozen=True)
