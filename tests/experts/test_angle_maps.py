@@ -56,7 +56,9 @@ def test_maps_are_the_smoothed_sigmoid_and_leave_the_outputs_alone():
     maps = readout.maps((out[:, :16], out[:, 16:]), [t])[0]
     assert torch.equal(out, before)
     logits, widths = out[0, :16].numpy(), out[0, 16:].numpy()
-    q = gaussian(np.ascontiguousarray((1.0 / (1.0 + np.exp(-logits))).transpose(1, 2, 0)), 2.0)
+    sigmoid = torch.sigmoid(out[0, :16]).numpy()  # torch's, within an ulp of the formula
+    assert np.allclose(sigmoid, 1.0 / (1.0 + np.exp(-logits)), rtol=0, atol=1e-6)
+    q = gaussian(np.ascontiguousarray(sigmoid.transpose(1, 2, 0)), 2.0)
     w = gaussian(np.ascontiguousarray(widths.transpose(1, 2, 0)), 1.0)
     assert np.array_equal(maps.bins, np.clip(q.transpose(2, 0, 1), 0.0, 1.0))
     assert np.array_equal(maps.widths, np.maximum(w.transpose(2, 0, 1) * 150.0, 1.0))
