@@ -1,10 +1,12 @@
 """The grasp service against in-process ``predict``: median time for one image, and requests/s
-with 1, 2 and 4 concurrent clients. Prints one JSON document.
+with 1, 2 and 4 concurrent clients (median and range of ``--rounds`` windows, the client counts
+in turns). Prints one JSON document.
 
 The service runs as a real ``ecnn serve`` process on a loopback port with the same scorer and
 settings; in-process predict is timed in this process while the service idles (same image, same
 cores). Target: median request time <= 1.15x the in-process time.
-Run: ``.venv/bin/python benchmarks/serve.py [--example examples/robot] [--repeats 15]``.
+Run: ``.venv/bin/python benchmarks/serve.py [--example examples/robot] [--repeats 15]
+[--rounds 5] [--scoring-threads 2]``.
 """
 
 from __future__ import annotations
@@ -31,6 +33,8 @@ def main() -> None:
     parser.add_argument("--candidates", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--port", type=int, default=0, help="loopback port (default: a free one)")
+    parser.add_argument("--rounds", type=int, default=5, help="throughput windows per client count")
+    parser.add_argument("--scoring-threads", type=int, default=2, help="the service's")
     args = parser.parse_args()
     ex = Path(args.example)
     files = [ex / "rgb.png", ex / "depth.png", ex / "camera_info.yaml", ex / "handeye.yaml"]
@@ -44,6 +48,7 @@ def main() -> None:
 
     port = args.port or free_port()
     options = ["--candidates", str(args.candidates), "--seed", "0"]
+    options += ["--scoring-threads", str(args.scoring_threads)]
     options += ["--expert", args.expert] if args.expert else []
     options += ["--ensemble", args.ensemble] if args.ensemble else []
     proc = start(port, *options)
@@ -59,13 +64,16 @@ def main() -> None:
             t = time.perf_counter()
             client.grasps(*files)
             remote.append(time.perf_counter() - t)
-        throughput = {}
-        for clients in (1, 2, 4):
-            n = max(args.repeats, 2 * clients)
-            t = time.perf_counter()
-            with ThreadPoolExecutor(clients) as pool:
-                list(pool.map(lambda _: client.grasps(*files), range(n)))
-            throughput[str(clients)] = round(n / (time.perf_counter() - t), 3)
+        windows: dict[str, list[float]] = {"1": [], "2": [], "4": []}
+        for _ in range(args.rounds):  # the client counts in turns, so load changes hit all alike
+            for clients in (1, 2, 4):
+                n = max(args.repeats, 4 * clients)
+                t = time.perf_counter()
+                with ThreadPoolExecutor(clients) as pool:
+                    list(pool.map(lambda _: client.grasps(*files), range(n)))
+                windows[str(clients)].append(n / (time.perf_counter() - t))
+        throughput = {k: round(statistics.median(v), 3) for k, v in windows.items()}
+        spread = {k: [round(min(v), 3), round(max(v), 3)] for k, v in windows.items()}
     finally:
         stop(proc)
     ratio = statistics.median(remote) / statistics.median(local)
@@ -86,6 +94,9 @@ def main() -> None:
                 "target_ratio": 1.15,
                 "met": ratio <= 1.15,
                 "requests_per_s": throughput,
+                "requests_per_s_range": spread,
+                "rounds": args.rounds,
+                "scoring_threads": args.scoring_threads,
             },
             indent=1,
         )
