@@ -117,8 +117,7 @@ def _score_proposals(ensemble: Any, obs: Sample, grasps: GraspBatch) -> list[Any
 
 def _weighed(ensemble: Any, obs: Sample, grasps: GraspBatch, top: int) -> GraspBatch:
     """The grasps the gate weighs when ``predict`` keeps the ``top`` best (``Ensemble.best``)."""
-    q = ensemble.expert_qualities(obs, grasps)
-    seen = ensemble.calibration(q) if ensemble.calibration is not None else q
+    seen = ensemble.seen(grasps, ensemble.expert_qualities(obs, grasps))[1]
     picked: list[np.ndarray] = []
 
     def evaluate(idx: np.ndarray) -> np.ndarray:

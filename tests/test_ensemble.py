@@ -230,8 +230,12 @@ def test_best_is_the_top_of_the_full_ranking(experts, kind, monkeypatch):
         scores.quality, ranked.quality[:5]
     )
     assert scores.scored == ranked.scored == len(grasps) > 5
+    every, all_scores = ens.best(big, found, q, len(found) + 3)  # more than there are: all
+    assert np.array_equal(found[every].with_quality(all_scores.quality).data, grasps.data)
     with pytest.raises(ConfigError, match="top"):
         ens.best(big, found, q, 0)
+    with pytest.raises(ConfigError, match="qualities must be"):
+        ens.best(big, found, q[:, :1], 5)
     ens.close()
 
 

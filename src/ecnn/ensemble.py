@@ -306,12 +306,11 @@ class Ensemble:
         """:meth:`best`, the gate's image channels shared through ``channels``."""
         if top < 1:
             raise ConfigError(f"top must be at least 1, got {top}")
-        if self.gate_input != "crops" or top >= len(grasps):
+        if self.gate_input != "crops":  # one weighing per image, or none: weigh them all
             result = self.combine(observation, grasps, qualities)
             order = np.argsort(-result.quality, kind="stable")[:top]
             return order, result.take(order)
-        q = np.asarray(qualities, dtype=np.float64)
-        seen = self.calibration(q) if self.calibration is not None else q
+        q, seen = self.seen(grasps, qualities)
         weights = np.zeros_like(q)
 
         def evaluate(idx: np.ndarray) -> np.ndarray:
@@ -331,6 +330,16 @@ class Ensemble:
         return order, EnsembleScore(y, q[order], weights[order], len(grasps))
 
     # --- combining -----------------------------------------------------------------------
+    def seen(self, grasps: GraspBatch, qualities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The expert qualities ``(N, n)`` of the grasps as float64, and as the combiner sees
+        them (after the ensemble's calibration, if any)."""
+        q = np.asarray(qualities, dtype=np.float64)
+        if q.shape != (len(grasps), len(self.experts)):
+            raise ConfigError(
+                f"qualities must be ({len(grasps)}, {len(self.experts)}), got {q.shape}"
+            )
+        return q, self.calibration(q) if self.calibration is not None else q
+
     def combine(
         self,
         observation: Sample,
@@ -340,12 +349,7 @@ class Ensemble:
     ) -> EnsembleScore:
         """Combine given expert qualities ``(N, n)`` (e.g. read from the cache); ``weights``
         are the gate's on these grasps when already computed."""
-        q = np.asarray(qualities, dtype=np.float64)
-        if q.shape != (len(grasps), len(self.experts)):
-            raise ConfigError(
-                f"qualities must be ({len(grasps)}, {len(self.experts)}), got {q.shape}"
-            )
-        seen = self.calibration(q) if self.calibration is not None else q
+        q, seen = self.seen(grasps, qualities)
         if isinstance(self.gate, Stacking):
             return EnsembleScore(self.gate(seen), q, None)
         w = self._weights(observation, grasps, seen) if weights is None else weights

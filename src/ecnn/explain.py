@@ -104,8 +104,7 @@ def grasp_opinions(
     scores = prediction.scores
     if scores is None:
         raise ConfigError("the prediction holds no expert scores to explain")
-    q = scores.experts[: len(best)]
-    seen = scorer.calibration(q) if scorer.calibration is not None else q
+    seen = scorer.seen(best, scores.experts[: len(best)])[1]
 
     def by_name(values: np.ndarray | None) -> dict[str, float] | None:
         return None if values is None else dict(zip(scorer.names, map(float, values), strict=True))

@@ -75,7 +75,7 @@ def policy_scorers(ensembles: Sequence[Ensemble], policies: Sequence[str]) -> di
     for policy in policies:
         if policy in names:
             k = names.index(policy)
-            scorers[policy] = lambda obs, g, q, k=k: (int(np.argmax(q[:, k])), float(q[:, k].max()))
+            scorers[policy] = lambda obs, g, q, k=k: _expert_choice(q[:, k])
         elif policy in by_kind:
             ens = by_kind[policy]
             scorers[policy] = lambda obs, g, q, ens=ens: _ensemble_choice(ens, obs, g, q)
@@ -85,6 +85,11 @@ def policy_scorers(ensembles: Sequence[Ensemble], policies: Sequence[str]) -> di
                 f"nor a combiner of the ensemble ({', '.join(by_kind)})"
             )
     return scorers
+
+
+def _expert_choice(quality: np.ndarray) -> tuple[int, float]:
+    best = int(np.argmax(quality))
+    return best, float(quality[best])
 
 
 def _ensemble_choice(
