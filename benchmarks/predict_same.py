@@ -34,10 +34,15 @@ another order moves them by about 1e-7."""
 
 
 def child(example: Path, scenes: Path | None, top: int, out: str) -> None:
-    """Predict on the example and the scenes with the code on ``sys.path``; save the results."""
+    """Predict on the example and the scenes with the code on ``sys.path``, set up as the
+    ``ecnn`` command sets itself up; save the results."""
     import inspect
 
     import numpy as np
+
+    from predict_turns import as_the_cli
+
+    as_the_cli()
 
     from ecnn.camera_files import read_camera, read_extrinsics
     from ecnn.data.sample import Sample

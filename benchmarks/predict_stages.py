@@ -7,8 +7,10 @@ experts' proposals (peaks), placement of the proposals, scoring the proposals, t
 and network on the grasps it weighs when ``--top`` (5, as ``ecnn predict``) are kept, and the
 JSON document. Each stage runs alone on one torch thread (what an
 ensemble worker gives it: ``cores // workers``), its wall and CPU time taken over ``--repeats``
-runs, the stages in turns so load changes touch all alike. Then the whole in-process
-``predict`` (read, undistort, sample, score, JSON) on all cores, as ``ecnn predict`` runs it.
+runs, the stages in turns so load changes touch all alike, with the page faults each takes.
+Then the whole in-process ``predict`` (read, undistort, sample, score, JSON) on all cores, as
+``ecnn predict`` runs it: freed memory kept for reuse (:mod:`ecnn.allocator`; ``--system-allocator``
+leaves glibc's default, which hands large freed blocks back and faults them in again).
 
 Run: ``.venv/bin/python benchmarks/predict_stages.py [--repeats 5] [--markdown]``; prints one JSON
 document (and with ``--markdown`` the README table after it).
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import time
 from collections.abc import Callable
@@ -28,6 +31,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ecnn.allocator import keep_freed_memory
 from ecnn.camera_files import read_camera, read_extrinsics
 from ecnn.data import transforms
 from ecnn.data.images import read_depth, read_rgb
@@ -145,23 +149,23 @@ def end_to_end(
 
 
 def timed(fns: dict[str, Callable[[], object]], repeats: int, threads: int) -> dict[str, Any]:
-    """Wall and CPU ms (median, min, max) of each function, called in turns ``repeats`` times
-    after one warm-up, on ``threads`` torch threads."""
+    """Wall and CPU ms and page faults (median, min, max) of each function, called in turns
+    ``repeats`` times after one warm-up, on ``threads`` torch threads."""
     torch.set_num_threads(threads)
     wall: dict[str, list[float]] = {k: [] for k in fns}
     cpu: dict[str, list[float]] = {k: [] for k in fns}
+    faults: dict[str, list[float]] = {k: [] for k in fns}
     for i in range(repeats + 1):
         for key, fn in fns.items():
+            f = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
             c, t = time.process_time(), time.perf_counter()
             fn()
             if i:
                 wall[key].append(1000 * (time.perf_counter() - t))
                 cpu[key].append(1000 * (time.process_time() - c))
+                faults[key].append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f)
     return {
-        k: {
-            "wall_ms": _stats(wall[k]),
-            "cpu_ms": _stats(cpu[k]),
-        }
+        k: {"wall_ms": _stats(wall[k]), "cpu_ms": _stats(cpu[k]), "faults": _stats(faults[k])}
         for k in fns
     }
 
@@ -176,19 +180,21 @@ def _stats(values: list[float]) -> dict[str, Any]:
 def markdown(doc: dict[str, Any]) -> str:
     """The README table of a profile document."""
     lines = [
-        "| stage (one torch thread) | wall ms, median [range] | CPU ms, median |",
-        "|---|---|---|",
+        "| stage (one torch thread) | wall ms, median [range] | CPU ms, median | page faults |",
+        "|---|---|---|---|",
     ]
     for name, t in doc["stages"].items():
         w, c = t["wall_ms"], t["cpu_ms"]
         spread = f"{w['median']} [{w['range'][0]}, {w['range'][1]}]"
-        lines.append(f"| {name} | {spread} | {c['median']} |")
+        lines.append(f"| {name} | {spread} | {c['median']} | {t['faults']['median']:.0f} |")
     s = doc["stage_sum_ms"]
-    lines.append(f"| sum of the stages (the work) | {s['wall']} | {s['cpu']} |")
-    w, c = doc["predict"]["wall_ms"], doc["predict"]["cpu_ms"]
+    lines.append(f"| sum of the stages (the work) | {s['wall']} | {s['cpu']} | {s['faults']:.0f} |")
+    p = doc["predict"]
+    w, c = p["wall_ms"], p["cpu_ms"]
     lines.append(
         f"| whole in-process `predict`, {doc['cores']} cores | "
-        f"{w['median']} [{w['range'][0]}, {w['range'][1]}] | {c['median']} |"
+        f"{w['median']} [{w['range'][0]}, {w['range'][1]}] | {c['median']} | "
+        f"{p['faults']['median']:.0f} |"
     )
     return "\n".join(lines)
 
@@ -201,7 +207,11 @@ def main() -> None:
     parser.add_argument("--top", type=int, default=5, help="grasps kept, as ecnn predict --top")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--markdown", action="store_true", help="print the README table too")
+    parser.add_argument(
+        "--system-allocator", action="store_true", help="leave glibc's default (see above)"
+    )
     args = parser.parse_args()
+    kept = False if args.system_allocator else keep_freed_memory()
     example = Path(args.example)
     cores = len(os.sched_getaffinity(0))
     load_before = os.getloadavg()
@@ -218,12 +228,14 @@ def main() -> None:
         "repeats": args.repeats,
         "cores": cores,
         "torch": torch.__version__,
+        "freed_memory_kept": kept,
         "load_average_before": load_before,
         "load_average_after": os.getloadavg(),
         "stages": parts,
         "stage_sum_ms": {
             "wall": round(sum(t["wall_ms"]["median"] for t in parts.values()), 1),
             "cpu": round(sum(t["cpu_ms"]["median"] for t in parts.values()), 1),
+            "faults": sum(t["faults"]["median"] for t in parts.values()),
         },
         "predict": whole["predict"],
     }

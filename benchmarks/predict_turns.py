@@ -2,7 +2,8 @@
 
 Each round runs, one after the other in fresh processes, the other code with the bundled
 ensemble, this code with the bundled ensemble, and this code with ``--ensemble`` (when given),
-each timing ``--repeats`` whole calls (files to JSON) after one warm-up: wall and CPU seconds,
+each set up as its ``ecnn predict`` sets itself up (:func:`as_the_cli`) and timing
+``--repeats`` whole calls (files to JSON) after one warm-up: wall and CPU seconds,
 median and range, with the load average. Also checks that the other code and this one return the
 same ``--top`` grasps with the bundled ensemble (largest difference of any grasp field).
 
@@ -25,9 +26,21 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def as_the_cli() -> None:
+    """Set this process up as the ``ecnn`` command sets itself up, in code that does so (freed
+    memory kept for reuse, :mod:`ecnn.allocator`); nothing in code from before that."""
+    import importlib.util
+
+    if importlib.util.find_spec("ecnn.allocator") is not None:
+        from ecnn.allocator import keep_freed_memory
+
+        keep_freed_memory()
+
+
 def child(example: Path, ensemble: str | None, repeats: int, top: int, out: str) -> None:
-    """Time ``repeats`` predict calls in this process; write the times and the ``top`` grasps
-    (code that cannot keep only the top scores all grasps, as it did)."""
+    """Time ``repeats`` predict calls in this process, set up as ``ecnn predict`` sets it up
+    (freed memory kept for reuse where the code does that); write the times and the ``top``
+    grasps (code that cannot keep only the top scores all grasps, as it did)."""
     import inspect
 
     import numpy as np
@@ -35,6 +48,7 @@ def child(example: Path, ensemble: str | None, repeats: int, top: int, out: str)
     from ecnn.camera_files import read_camera, read_extrinsics
     from ecnn.predict import load_observation, load_scorer, predict
 
+    as_the_cli()
     scorer = load_scorer(ensemble)
     camera = read_camera(example / "camera_info.yaml")
     extrinsics = read_extrinsics(example / "handeye.yaml")

@@ -4,7 +4,8 @@ in turns). Prints one JSON document.
 
 The service runs as a real ``ecnn serve`` process on a loopback port with the same scorer and
 settings; in-process predict is timed in this process while the service idles (same image, same
-cores). Target: median request time <= 1.15x the in-process time.
+cores, freed memory kept for reuse as ``ecnn`` commands keep it). Target: median request time
+<= 1.15x the in-process time.
 Run: ``.venv/bin/python benchmarks/serve.py [--example examples/robot] [--repeats 15]
 [--rounds 5] [--scoring-threads 2]``.
 """
@@ -19,6 +20,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from ecnn.allocator import keep_freed_memory
 from ecnn.camera_files import read_camera, read_extrinsics
 from ecnn.client import GraspClient
 from ecnn.predict import load_observation, load_scorer, predict
@@ -39,6 +41,7 @@ def main() -> None:
     ex = Path(args.example)
     files = [ex / "rgb.png", ex / "depth.png", ex / "camera_info.yaml", ex / "handeye.yaml"]
 
+    keep_freed_memory()  # as the service (and every ecnn command) does
     scorer = load_scorer(args.ensemble, args.expert)
 
     def in_process() -> dict:

@@ -124,6 +124,7 @@ def test_bad_camera_files_name_the_file(tmp_path):
         "short.yaml": (CALIBRATION.replace(str(K), "[1, 2, 3]"), "3x3"),
         "model.yaml": (CALIBRATION.replace("plumb_bob", "kannala"), "not supported"),
         "focal.yaml": (CALIBRATION.replace("615.0", "-615.0"), "positive"),
+        "code.yaml": ("!!python/object/apply:os.getcwd []\n", "invalid YAML"),  # never run
     }
     for name, (text, reason) in cases.items():
         (tmp_path / name).write_text(text)

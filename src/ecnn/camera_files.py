@@ -6,7 +6,7 @@ camera_calibration format (``image_width``, ``image_height``, ``camera_matrix``,
 ``distortion_model``, ``distortion_coefficients``, ``projection_matrix``) or the message's own
 field names (``width``, ``height``, ``K``/``D``/``P``, or ROS 2's ``k``/``d``/``p``).
 ``--extrinsics`` takes the 4x4 camera-to-base transform (the hand-eye calibration) as YAML, JSON
-or ``.npy``. Files are parsed with ``yaml.safe_load`` (JSON is YAML), never with code execution.
+or ``.npy``. Files are parsed by YAML's safe loader (JSON is YAML), never with code execution.
 """
 
 from __future__ import annotations
@@ -45,9 +45,13 @@ def _read(source: Source, name: str | Path | None) -> tuple[bytes, Path]:
         raise DataError(f"cannot read: {e.strerror or e}", where) from e
 
 
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+"""``yaml.safe_load``'s loader, on libyaml's parser where PyYAML has it (10x faster)."""
+
+
 def _yaml(data: bytes, where: Path) -> Any:
     try:
-        return yaml.safe_load(data.decode("utf-8"))
+        return yaml.load(data.decode("utf-8"), Loader=SAFE_LOADER)  # a safe loader: no objects
     except UnicodeDecodeError as e:
         raise DataError("not a text (YAML or JSON) file", where) from e
     except yaml.YAMLError as e:

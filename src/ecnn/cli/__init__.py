@@ -11,6 +11,7 @@ import logging
 import sys
 from collections.abc import Sequence
 
+from ecnn.allocator import keep_freed_memory
 from ecnn.cli import (
     bench,
     cache,
@@ -59,6 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ecnn`` console script."""
     args = build_parser().parse_args(argv)
+    keep_freed_memory()
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(levelname)s %(name)s: %(message)s",

@@ -29,6 +29,7 @@ from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException
 
+from ecnn.allocator import keep_freed_memory
 from ecnn.camera_files import read_camera, read_extrinsics
 from ecnn.data.sample import Sample
 from ecnn.ensemble import Ensemble
@@ -93,6 +94,7 @@ def _experts(scorer: Ensemble | Expert) -> list[Expert]:
 def create_app(scorer: Ensemble | Expert, settings: ServeSettings | None = None) -> FastAPI:
     """The service around an already loaded ensemble or expert."""
     s = settings or ServeSettings()
+    keep_freed_memory()  # whichever server runs the app: each request reuses the last one's pages
     combiner = combiner_name(scorer)
     if s.scoring_threads < 1:
         raise ConfigError(f"--scoring-threads must be at least 1, got {s.scoring_threads}")

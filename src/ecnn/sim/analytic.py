@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from scipy import ndimage
 
@@ -88,11 +89,26 @@ def check_depth(depth: np.ndarray, camera: Camera, name: str = "depth") -> np.nd
     return arr
 
 
+def gaussian_kernels(sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """The 1-D Gaussian of ``sigma`` (radius 4σ, sum 1) and its derivative, each as a
+    correlation kernel: correlating with the second gives the smoothed image's slope."""
+    r = int(4 * sigma + 0.5)
+    x = np.arange(-r, r + 1, dtype=np.float64)
+    g = np.exp(-0.5 * (x / sigma) ** 2)
+    g /= g.sum()
+    return g, x / sigma**2 * g
+
+
 def depth_gradients(depth: np.ndarray, sigma: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Depth derivatives along u (columns) and v (rows), metres per pixel, Gaussian ``sigma``."""
-    du = ndimage.gaussian_filter(depth, sigma, order=(0, 1), mode="nearest")
-    dv = ndimage.gaussian_filter(depth, sigma, order=(1, 0), mode="nearest")
-    return du, dv
+    """Depth derivatives along u (columns) and v (rows), metres per pixel, Gaussian ``sigma``
+    (edge pixels repeated), float32."""
+    g, dg = gaussian_kernels(sigma)
+    d = np.asarray(depth, dtype=np.float32)
+    border = cv2.BORDER_REPLICATE
+    return (
+        cv2.sepFilter2D(d, cv2.CV_32F, dg, g, borderType=border),
+        cv2.sepFilter2D(d, cv2.CV_32F, g, dg, borderType=border),
+    )
 
 
 def sample_image(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -17,11 +17,17 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from ecnn.camera import Camera
 from ecnn.grasp import GraspBatch
-from ecnn.sim.analytic import FRICTION, PANDA, Gripper, check_depth, pixels_per_metre
+from ecnn.sim.analytic import (
+    FRICTION,
+    PANDA,
+    Gripper,
+    check_depth,
+    gaussian_kernels,
+    pixels_per_metre,
+)
 from ecnn.sim.morphology import binary_dilation, binary_opening
 from ecnn.sim.sampler import _MAX_EDGES, _PAIR_BATCH, _pairs, place_grasps, sample_grasps
 from ecnn.sim.sensors import luminance
@@ -44,11 +50,13 @@ CANNY = (40, 120)
 
 def colour_edges(rgb: np.ndarray, sigma: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Colour-edge pixels ``(E, 2)`` as ``(u, v)`` and their unit luma-gradient directions."""
-    luma = ndimage.gaussian_filter(luminance(rgb), sigma)
+    g = gaussian_kernels(sigma)[0]
+    luma = cv2.sepFilter2D(luminance(rgb), cv2.CV_32F, g, g, borderType=cv2.BORDER_REFLECT)
     lo, hi = np.percentile(luma, (1, 99))
     stretched = np.clip((luma - lo) / max(hi - lo, 1e-6) * 255.0, 0, 255).astype(np.uint8)
     edges = cv2.Canny(stretched, *CANNY) > 0
-    gu, gv = ndimage.sobel(luma, axis=1), ndimage.sobel(luma, axis=0)
+    gu = cv2.Sobel(luma, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REFLECT)
+    gv = cv2.Sobel(luma, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REFLECT)
     mag = np.hypot(gu, gv)
     rows, cols = np.nonzero(edges & (mag > 0))
     points = np.stack([cols, rows], axis=1).astype(np.float64)

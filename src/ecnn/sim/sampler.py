@@ -88,22 +88,25 @@ def _pairs(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Indices (i, j) of ``count`` random first points each with one random antipodal partner."""
     i = rng.integers(len(points), size=count)
-    # (count, E) arrays per coordinate, reused in place: the same arithmetic as a norm and two
-    # dot products over (count, E, 2) arrays, bit for bit, in a third of the time
-    du = np.subtract(points[None, :, 0], points[i, None, 0])
-    dv = np.subtract(points[None, :, 1], points[i, None, 1])
+    # (count, E) arrays per coordinate, three of them reused in place: the same arithmetic as a
+    # norm and two dot products over (count, E, 2) arrays, bit for bit, in a quarter of the time
+    pu, pv = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
+    nu, nv = np.ascontiguousarray(normals[:, 0]), np.ascontiguousarray(normals[:, 1])
+    du = np.subtract(pu[None, :], pu[i, None])
+    dv = np.subtract(pv[None, :], pv[i, None])
     dist = du * du
-    dist += dv * dv
+    term = dv * dv
+    dist += term
     np.sqrt(dist, out=dist)
     ok = dist >= 2.0
-    ok &= dist <= max_contact * ppm[i, None]
+    ok &= dist <= (max_contact * ppm[i])[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
         au, av = np.divide(du, dist, out=du), np.divide(dv, dist, out=dv)
-    first = normals[i, 0, None] * au  # the first contact's normal against the direction ...
-    first += normals[i, 1, None] * av
-    ok &= first <= -cos_cone  # ... reversed: -(n . a) >= cos exactly when n . a <= -cos
-    second = np.multiply(normals[None, :, 0], au, out=first)
-    second += normals[None, :, 1] * av
+    first = np.multiply(nu[i, None], au, out=dist)  # the first contact's normal against the ...
+    first += np.multiply(nv[i, None], av, out=term)
+    ok &= first <= -cos_cone  # ... direction reversed: -(n . a) >= cos exactly when n . a <= -cos
+    second = np.multiply(nu[None, :], au, out=first)
+    second += np.multiply(nv[None, :], av, out=term)
     ok &= second >= cos_cone
     score = rng.random(ok.shape)
     score[~ok] = -1.0
