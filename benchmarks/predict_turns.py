@@ -8,7 +8,8 @@ median and range, with the load average. Also checks that the other code and thi
 same ``--top`` grasps with the bundled ensemble (largest difference of any grasp field).
 
 Run: ``git archive COMMIT src | tar -x -C /tmp/old && .venv/bin/python benchmarks/predict_turns.py
---other /tmp/old/src [--ensemble FILE] [--rounds 2]``; prints one JSON document.
+--other /tmp/old/src [--ensemble FILE] [--rounds 2]``; prints one JSON document. ``--other src
+--other-system-allocator`` times this code against itself with glibc's default allocator.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+ENV = "ECNN_KEEP_FREED_MEMORY"
+"""``ecnn.allocator.ENV``, named here: the other code may not have that module."""
 
 
 def as_the_cli() -> None:
@@ -71,11 +74,16 @@ def child(example: Path, ensemble: str | None, repeats: int, top: int, out: str)
     Path(out).write_text(json.dumps({"wall": wall, "cpu": cpu, "load": os.getloadavg()}))
 
 
-def _run(src: Path, ensemble: str | None, args: argparse.Namespace, out: str) -> dict:
+def _run(
+    src: Path, ensemble: str | None, args: argparse.Namespace, out: str, system: bool = False
+) -> dict:
     cmd = [sys.executable, __file__, "--child", out, "--repeats", str(args.repeats)]
     cmd += ["--top", str(args.top)]
     cmd += ["--example", args.example] + (["--ensemble", ensemble] if ensemble else [])
-    subprocess.run(cmd, env={**os.environ, "PYTHONPATH": str(src)}, check=True, cwd="/")
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    if system:
+        env[ENV] = "0"
+    subprocess.run(cmd, env=env, check=True, cwd="/")
     doc = json.loads(Path(out).read_text())
     spread = {}
     for key in ("wall", "cpu"):
@@ -95,6 +103,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--top", type=int, default=5, help="grasps kept, as ecnn predict --top")
+    parser.add_argument(
+        "--other-system-allocator",
+        action="store_true",
+        help=f"run the other code with {ENV}=0 (e.g. --other src: this code without it)",
+    )
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -114,7 +127,8 @@ def main() -> None:
             ):
                 if key == "this_ensemble" and ensemble is None:
                     continue
-                runs[key].append(_run(src, ens, args, f"{tmp}/{key}{r}"))
+                system = key == "other" and args.other_system_allocator
+                runs[key].append(_run(src, ens, args, f"{tmp}/{key}{r}", system))
         a, b = np.load(f"{tmp}/other0.npy"), np.load(f"{tmp}/this0.npy")
         same = float(np.abs(a - b).max()) if a.shape == b.shape else f"{a.shape} vs {b.shape}"
     doc = {

@@ -151,6 +151,7 @@ def test_save_load_round_trip_and_refusals(tmp_path, experts, scene):
     ens.save(tmp_path / "ens.safetensors")
     back = Ensemble.load(tmp_path / "ens.safetensors")
     assert back.kind == "grasp-image" and back.names == ["ggcnn", "gqcnn"]
+    assert not back.gate.training  # loaded to decide: its dropout off for direct calls too
     a, b = ens.score(scene, scene.grasps), back.score(scene, scene.grasps)
     assert np.allclose(a.quality, b.quality) and np.allclose(a.weights, b.weights)
     with pytest.raises(WeightsError, match="trained for other experts"):

@@ -458,6 +458,7 @@ class Ensemble:
             gate = create_gate(kind, **combiner)
             tensors = safetensors.torch.load_file(str(p))
             load_state(gate, {k: v for k, v in tensors.items() if k != "_empty"}, str(p))
+            gate.eval()  # as the experts are: a loaded gate decides, and no dropout draws
         cal = card.get("calibration")
         return cls(
             experts, gate, None if cal is None else PlattCalibration.from_dict(cal), **kwargs

@@ -1,6 +1,7 @@
 """A PyBullet scene: a table, one dropped object and the overhead RGB-D camera.
 
-Each :class:`SimScene` owns its own PyBullet DIRECT client (nothing is shared between clients).
+Each :class:`SimScene` owns a PyBullet DIRECT client while it is open (nothing is shared between
+clients); a closed scene's client is emptied and serves the process's next scene.
 The view and projection matrices are built from an :class:`~ecnn.camera.Camera`, so a world point
 renders at the pixel :meth:`Camera.project` gives (pixel column ``i`` and row ``j`` are centred
 on ``u = i``, ``v = j``). Depth is the metric camera z; the mask comes from the segmentation
@@ -16,6 +17,7 @@ scene changes what the cameras report, never the physics: a second render withou
 
 from __future__ import annotations
 
+import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -121,13 +123,39 @@ def projection_matrix(camera: Camera, near: float = NEAR, far: float = FAR) -> n
     return proj.T.reshape(-1)
 
 
+_IDLE: list[int] = []
+"""PyBullet clients of closed scenes, emptied for the next scene of this process."""
+_IDLE_LOCK = threading.Lock()
+MAX_IDLE = 2
+"""Idle clients kept per process (more are disconnected)."""
+
+
+def _client() -> int:
+    """A DIRECT client with an empty world: an idle one (starting a client costs 13-35 CPU-ms,
+    emptying one 1 ms, and the same world runs the same on either), or a new one."""
+    with _IDLE_LOCK:
+        if _IDLE:
+            return _IDLE.pop()
+    return p.connect(p.DIRECT)
+
+
+def _release(client: int) -> None:
+    """Empty ``client``'s world and keep it for the next scene (or disconnect it)."""
+    p.resetSimulation(physicsClientId=client)
+    with _IDLE_LOCK:
+        if len(_IDLE) < MAX_IDLE:
+            _IDLE.append(client)
+            return
+    p.disconnect(physicsClientId=client)
+
+
 class SimScene:
     """One PyBullet DIRECT client with a table; drops objects, renders, saves/restores state."""
 
     def __init__(self, config: SceneConfig | None = None, camera: Camera | None = None):
         self.config = config or SceneConfig()
         self.camera = camera or Camera.overhead(size=self.config.size)
-        self.client = p.connect(p.DIRECT)
+        self.client = _client()
         c = self.client
         p.setGravity(0, 0, -9.81, physicsClientId=c)
         p.setPhysicsEngineParameter(
@@ -141,9 +169,9 @@ class SimScene:
 
     # --- lifetime ------------------------------------------------------------------------
     def close(self) -> None:
-        """Disconnect the client."""
+        """Give the client back, its world emptied."""
         if self.client >= 0:
-            p.disconnect(physicsClientId=self.client)
+            _release(self.client)
             self.client = -1
 
     def __enter__(self) -> SimScene:
