@@ -93,6 +93,13 @@ def test_bad_input(tmp_path, capsys):
     write_depth_tiff(tmp_path / "d.tiff", scene.depth[:32])
     with pytest.raises(ImageError, match="d.tiff"):
         load_observation(tmp_path / "r.png", tmp_path / "d.tiff", None)
+    (tmp_path / "bad.png").write_bytes(b"not a png")  # both files bad: the RGB is named first
+    for depth in ("d.tiff", "nope.tiff", "bad.png"):
+        with pytest.raises(ImageError, match="bad.png") as e:
+            load_observation(tmp_path / "bad.png", tmp_path / depth, None)
+        assert e.value.path == tmp_path / "bad.png"
+    with pytest.raises(ImageError, match="nope.tiff"):
+        load_observation(tmp_path / "r.png", tmp_path / "nope.tiff", None)
     both = ["--ensemble", "e.safetensors", "--expert", "ggcnn"]
     assert main(["predict", "--rgb", "a.png", "--depth", "b.tiff", *both]) == 2
     assert "not both" in capsys.readouterr().err

@@ -1,14 +1,15 @@
 """The process's memory allocator: freed memory kept for reuse, so large arrays need no new pages.
 
-glibc hands every block above its mmap threshold (128 KiB at first, adjusted upwards as such
-blocks are freed) back to the system when it is freed, and gives the trimmed top of a heap back
-too; the next array of that size then starts on fresh zeroed pages, one page fault per 4 KiB.
-One ``predict`` on the example image allocates and frees about 110 MB of maps, activations and
-sampler arrays this way: 27,000 page faults per call, a fifth of its CPU time on this machine (a
-virtual machine, where a fault costs about 4 µs). PyTorch's CPU tuning guide swaps the allocator
-(jemalloc or TCMalloc through ``LD_PRELOAD``) for the same reason; :func:`keep_freed_memory` gets
-the effect in-process with glibc's own ``mallopt``. Every ``ecnn`` command and the service call
-it; a script that calls :func:`ecnn.predict.predict` in a loop can call it once at start.
+glibc hands a block above its mmap threshold (128 KiB at first, raised as such blocks are freed)
+back to the system when it is freed, and trims the free top of a heap once it exceeds twice that;
+the next array of that size then starts on fresh zeroed pages, one page fault per 4 KiB. A
+``predict`` on the example image, after warm-up, takes 3,000-11,000 such faults a call (12-45 MB
+of maps, activations and sampler arrays faulted in again); with freed memory kept it takes none,
+and about 7 % less CPU time on this machine (``benchmarks/predict_turns.py --other src
+--other-system-allocator``). PyTorch's CPU tuning guide swaps the allocator (jemalloc or TCMalloc
+through ``LD_PRELOAD``) for the same reason; :func:`keep_freed_memory` gets the effect in-process
+with glibc's own ``mallopt``. Every ``ecnn`` command and the service call it; a script that calls
+:func:`ecnn.predict.predict` in a loop can call it once at start.
 
 The price: memory a call frees stays with the process (up to :data:`TRIM_THRESHOLD` per heap) for
 the next call instead of going back to the system. ``ECNN_KEEP_FREED_MEMORY=0`` turns it off.

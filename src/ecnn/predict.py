@@ -5,6 +5,8 @@ poses in the robot's base frame (:mod:`ecnn.robot`)."""
 
 from __future__ import annotations
 
+import functools
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -86,8 +88,11 @@ def load_observation(
     inputs in errors.
     """
     rgb_name, depth_name = names or (None, None)
-    image = read_rgb(rgb, rgb_name)
-    d = read_depth(depth, depth_scale, depth_name)
+    colour = _decoder().submit(read_rgb, rgb, rgb_name)  # beside the depth: codecs free the GIL
+    try:
+        d = read_depth(depth, depth_scale, depth_name)
+    finally:
+        image = colour.result()  # its error first: the RGB file is named before the depth
     where = depth_name or (None if isinstance(depth, bytes) else depth)
     if d.shape != image.shape[:2]:
         raise ImageError(f"depth is {d.shape} but the RGB image is {image.shape[:2]}", where)
@@ -112,6 +117,12 @@ def load_observation(
     check_images(image, d, source=where)
     stem = Path(rgb_name or (rgb if not isinstance(rgb, bytes) else "upload")).stem
     return Sample(image, d, stem, camera=cam, meta={"frame": frame, "holes": holes})
+
+
+@functools.cache
+def _decoder() -> ThreadPoolExecutor:
+    """The thread that decodes an observation's RGB image while the caller decodes its depth."""
+    return ThreadPoolExecutor(1, thread_name_prefix="ecnn-decode")
 
 
 def load_scorer(
