@@ -10,7 +10,8 @@ ensemble worker gives it: ``cores // workers``), its wall and CPU time taken ove
 runs, the stages in turns so load changes touch all alike, with the page faults each takes.
 Then the whole in-process ``predict`` (read, undistort, sample, score, JSON) on all cores, as
 ``ecnn predict`` runs it: freed memory kept for reuse (:mod:`ecnn.allocator`; ``--system-allocator``
-leaves glibc's default, which hands large freed blocks back and faults them in again).
+leaves glibc's default, which hands large freed blocks back and faults them in again), with the
+process's resident memory after the calls and at its peak.
 
 Run: ``.venv/bin/python benchmarks/predict_stages.py [--repeats 5] [--markdown]``; prints one JSON
 document (and with ``--markdown`` the README table after it).
@@ -177,6 +178,12 @@ def _stats(values: list[float]) -> dict[str, Any]:
     }
 
 
+def _resident_mb() -> float:
+    """This process's resident memory now, MB (what it keeps between calls)."""
+    pages = int(Path("/proc/self/statm").read_text().split()[1])
+    return round(pages * os.sysconf("SC_PAGE_SIZE") / 2**20, 1)
+
+
 def markdown(doc: dict[str, Any]) -> str:
     """The README table of a profile document."""
     lines = [
@@ -238,6 +245,8 @@ def main() -> None:
             "faults": sum(t["faults"]["median"] for t in parts.values()),
         },
         "predict": whole["predict"],
+        "resident_mb": _resident_mb(),
+        "peak_resident_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
     }
     print(json.dumps(doc, indent=1))
     if args.markdown:

@@ -8,6 +8,8 @@ kinematics (``PandaKinematics.solve``), physics steps (``pybullet.stepSimulation
 of the trial (contact checks, motor commands, state restore). Every stage is reported as the
 median and range over the runs of its milliseconds per scene; the trial stages also per trial,
 with the physics steps per trial. The scene is deterministic, so every run does the same work.
+Also the CPU-ms of starting and ending a PyBullet DIRECT client (``client_start_cpu_ms``), which
+a scene pays unless the process's previous scene left it an idle client.
 
     .venv/bin/python benchmarks/profile_sim.py [--robot arm] [--runs 5] [--dense 512]
 
@@ -158,6 +160,16 @@ def _summary(values: list[float], digits: int = 1) -> dict[str, float]:
     }
 
 
+def _client_start_cpu_ms(runs: int) -> dict[str, float]:
+    """CPU-ms of ``connect`` + ``disconnect`` of a DIRECT client, ``runs`` times."""
+    cpu = []
+    for _ in range(runs):
+        c = time.process_time()
+        pybullet.disconnect(physicsClientId=pybullet.connect(pybullet.DIRECT))
+        cpu.append(1e3 * (time.process_time() - c))
+    return _summary(cpu)
+
+
 def run(objects: str, robot: str, index: int, runs: int, grasps: int, dense: int, seed: int):
     """The benchmark document."""
     job = Job(tuple(parse_objects(objects)), grasps, seed, robot=robot, dense=dense)
@@ -182,6 +194,7 @@ def run(objects: str, robot: str, index: int, runs: int, grasps: int, dense: int
         "ms_per_trial": per_trial,
         "physics_steps_per_trial": watches[0].steps / trials,
         "ms_per_physics_step": _summary(step_ms, 3),
+        "client_start_cpu_ms": _client_start_cpu_ms(runs),
         "trials_per_cpu_s": round(
             float(trials / np.median([w.seconds["scene_cpu"] for w in watches])), 1
         ),

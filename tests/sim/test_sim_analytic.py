@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from ecnn.camera import Camera
 from ecnn.errors import ConfigError, ImageError
@@ -14,6 +15,7 @@ from ecnn.sim.analytic import (
     GraspNoise,
     analytic_label,
     analytic_quality,
+    depth_gradients,
     pixels_per_metre,
 )
 from ecnn.sim.sampler import ANTIPODAL, RANDOM, sample_grasps
@@ -160,3 +162,15 @@ def test_bad_input_raises_typed_errors_naming_the_argument(kwargs, error, name):
     args.update(kwargs)
     with pytest.raises(error, match=name):
         analytic_quality(rng=np.random.default_rng(0), **args)
+
+
+def test_depth_gradients_are_scipys_gaussian_derivatives():
+    box = height_scene(lambda x, y: np.where((abs(x) < 0.03) & (abs(y) < 0.05), 0.04, 0.0))
+    rng = np.random.default_rng(0)
+    depth = box.astype(np.float64) + rng.normal(0, 0.0005, box.shape)
+    du, dv = depth_gradients(depth)
+    want_u = ndimage.gaussian_filter(depth, 1.0, order=(0, 1), mode="nearest")
+    want_v = ndimage.gaussian_filter(depth, 1.0, order=(1, 0), mode="nearest")
+    # float32 sums of the same kernel: a 0.6 m depth rounds by 4e-8 m in float32
+    assert np.abs(du - want_u).max() < 1e-7 and np.abs(dv - want_v).max() < 1e-7
+    assert np.abs(want_u).max() > 0.005  # the box's edges are in it

@@ -131,8 +131,8 @@ MAX_IDLE = 2
 
 
 def _client() -> int:
-    """A DIRECT client with an empty world: an idle one (starting a client costs 13-35 CPU-ms,
-    emptying one 1 ms, and the same world runs the same on either), or a new one."""
+    """A DIRECT client with an empty world: an idle one (emptying a client costs a fraction of
+    starting one, and the same world runs the same on either), or a new one."""
     with _IDLE_LOCK:
         if _IDLE:
             return _IDLE.pop()
