@@ -6,10 +6,11 @@ the next array of that size then starts on fresh zeroed pages, one page fault pe
 ``predict`` on the example image, after warm-up, takes about 3,000 such faults a call (12 MB of
 maps, activations and sampler arrays faulted in again; ``benchmarks/predict_stages.py
 --system-allocator``); with freed memory kept it takes none, and about 7 % less CPU time on this
-machine (``benchmarks/predict_turns.py --other src --other-system-allocator``). PyTorch's CPU tuning guide swaps the allocator (jemalloc or TCMalloc
-through ``LD_PRELOAD``) for the same reason; :func:`keep_freed_memory` gets the effect in-process
-with glibc's own ``mallopt``. Every ``ecnn`` command and the service call it; a script that calls
-:func:`ecnn.predict.predict` in a loop can call it once at start.
+machine (``benchmarks/predict_turns.py --other src --other-system-allocator``). PyTorch's CPU
+tuning guide swaps the allocator (jemalloc or TCMalloc through ``LD_PRELOAD``) for the same
+reason; :func:`keep_freed_memory` gets the effect in-process with glibc's own ``mallopt``. Every
+``ecnn`` command and the service call it; a script that calls :func:`ecnn.predict.predict` in a
+loop can call it once at start.
 
 The price: memory a call frees stays with the process (up to :data:`TRIM_THRESHOLD` per heap) for
 the next call instead of going back to the system. ``ECNN_KEEP_FREED_MEMORY=0`` turns it off.
