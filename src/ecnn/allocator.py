@@ -3,8 +3,8 @@
 glibc hands a block above its mmap threshold (128 KiB at first, raised as such blocks are freed)
 back to the system when it is freed, and trims the free top of a heap once it exceeds twice that;
 the next array of that size then starts on fresh zeroed pages, one page fault per 4 KiB. A
-``predict`` on the example image, after warm-up, takes about 3,000 such faults a call (12 MB of
-maps, activations and sampler arrays faulted in again; ``benchmarks/predict_stages.py
+``predict`` on the example image, after warm-up, takes up to about 3,000 such faults a call (12 MB
+of maps, activations and sampler arrays faulted in again; ``benchmarks/predict_stages.py
 --system-allocator``); with freed memory kept it takes none, and about 7 % less CPU time on this
 machine (``benchmarks/predict_turns.py --other src --other-system-allocator``). PyTorch's CPU
 tuning guide swaps the allocator (jemalloc or TCMalloc through ``LD_PRELOAD``) for the same
