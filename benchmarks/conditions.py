@@ -26,7 +26,8 @@ import time
 
 import numpy as np
 
-from ecnn.ensemble import Ensemble, bundled
+from ecnn.ensemble import Ensemble
+from ecnn.ensemble_io import bundled
 from ecnn.experts.adapters import fill_invalid_depth
 from ecnn.experts.base import GenerativeExpert
 from ecnn.grasp import GraspBatch

@@ -13,8 +13,6 @@ once; the calls share the pool.
 
 from __future__ import annotations
 
-import hashlib
-import itertools
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -22,24 +20,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import safetensors.torch
 import torch
 
+from ecnn import ensemble_io
 from ecnn.data.sample import Sample
-from ecnn.errors import ConfigError, FormatError, WeightsError
+from ecnn.errors import ConfigError
 from ecnn.experts.adapters import fill_invalid_depth, select_channels, valid_depth
 from ecnn.experts.base import Expert, GenerativeExpert
-from ecnn.experts.registry import (
-    DEFAULT_WEIGHTS,
-    WEIGHTS_DIR,
-    bundled_weights,
-    create,
-    load_state,
-)
 from ecnn.experts.views import Memo
-from ecnn.fileio import atomic_path, read_json, write_json
 from ecnn.gating import Gate, combine, top_within_bound, upper_bound
-from ecnn.gating import create as create_gate
 from ecnn.gating.calibration import PlattCalibration, Stacking
 from ecnn.gating.inputs import gate_input
 from ecnn.grasp import GraspBatch
@@ -394,36 +383,14 @@ class Ensemble:
         """Stop the worker threads."""
         self._units.close()
 
-    # --- saving and loading --------------------------------------------------------------
+    # --- saving and loading (the file: :mod:`ecnn.ensemble_io`) --------------------------
     def card(self) -> dict[str, Any]:
         """The JSON description :meth:`save` writes beside the gate's weights."""
-        if isinstance(self.gate, Stacking):
-            combiner = {"kind": "stacking", **self.gate.to_dict()}
-        else:
-            combiner = self.gate.config()
-        return {
-            "format": FORMAT,
-            "version": VERSION,
-            "experts": [_expert_entry(e) for e in self.experts],
-            "combiner": combiner,
-            "calibration": None if self.calibration is None else self.calibration.to_dict(),
-        }
+        return ensemble_io.card(self.experts, self.gate, self.calibration)
 
     def save(self, path: str | Path, extra: dict[str, Any] | None = None) -> None:
         """Write ``PATH`` (.safetensors: gate weights) and ``PATH.json`` (experts, combiner)."""
-        p = Path(path)
-        if p.suffix != ".safetensors":
-            raise ConfigError(f"ensemble file must end in .safetensors, got {p}")
-        state = {} if isinstance(self.gate, Stacking) else self.gate.state_dict()
-        state = {k: v.detach().cpu().contiguous() for k, v in state.items()}
-        with atomic_path(p) as tmp:
-            safetensors.torch.save_file(state or {"_empty": torch.zeros(0)}, str(tmp))
-        card = {
-            **self.card(),
-            **(extra or {}),
-            "sha256": hashlib.sha256(p.read_bytes()).hexdigest(),
-        }
-        write_json(p.with_suffix(".json"), card)
+        ensemble_io.write(path, self.experts, self.gate, self.calibration, extra)
 
     @classmethod
     def load(
@@ -434,35 +401,8 @@ class Ensemble:
         Experts whose fingerprint differs from the one the combiner was trained with (another
         expert set, other weights) are refused with an error naming them.
         """
-        p = Path(path)
-        card = read_json(p.with_suffix(".json"))
-        if card.get("format") != FORMAT or card.get("version") != VERSION:
-            raise FormatError(f"not an {FORMAT} v{VERSION} file", p.with_suffix(".json"))
-        entries = card["experts"]
-        if experts is None:
-            experts = [create(e["name"], weights=_weights_ref(e, p.parent)) for e in entries]
-        got = [(e.name, e.fingerprint) for e in experts]
-        want = [(e["name"], e["fingerprint"]) for e in entries]
-        if got != want:
-            diff = [
-                f"{w[0]} {w[1][:12]} != {g[0]} {g[1][:12]}"
-                for w, g in itertools.zip_longest(want, got, fillvalue=("-", "-"))
-                if w != g
-            ]
-            raise WeightsError(f"{p}: the gate was trained for other experts: {'; '.join(diff)}")
-        combiner = dict(card["combiner"])
-        kind = combiner.pop("kind")
-        if kind == "stacking":
-            gate: Gate | Stacking = Stacking.from_dict(combiner)
-        else:
-            gate = create_gate(kind, **combiner)
-            tensors = safetensors.torch.load_file(str(p))
-            load_state(gate, {k: v for k, v in tensors.items() if k != "_empty"}, str(p))
-            gate.eval()  # as the experts are: a loaded gate decides, and no dropout draws
-        cal = card.get("calibration")
-        return cls(
-            experts, gate, None if cal is None else PlattCalibration.from_dict(cal), **kwargs
-        )
+        members, gate, calibration = ensemble_io.read(path, experts)
+        return cls(members, gate, calibration, **kwargs)
 
 
 def load_ensembles(paths: Sequence[str | Path]) -> list[Ensemble]:
@@ -470,43 +410,3 @@ def load_ensembles(paths: Sequence[str | Path]) -> list[Ensemble]:
     every file's fingerprints."""
     first = Ensemble.load(paths[0])
     return [first] + [Ensemble.load(p, experts=first.experts) for p in paths[1:]]
-
-
-FORMAT = "ecnn-ensemble"
-VERSION = 1
-BUNDLED = WEIGHTS_DIR / f"ensemble-{DEFAULT_WEIGHTS}"
-"""The bundled ensemble: one file per combiner, gates trained by a full ``ecnn demo`` run."""
-
-
-def bundled(kind: str | None = None) -> Path:
-    """The bundled ensemble folder, or the file of one combiner ``kind``."""
-    path = BUNDLED if kind is None else BUNDLED / f"{kind}.safetensors"
-    if not path.exists():
-        raise WeightsError(f"no bundled ensemble at {path}; pass --ensemble FILE")
-    return path
-
-
-def _expert_entry(expert: Expert) -> dict[str, Any]:
-    w = expert.weights
-    return {
-        "name": expert.name,
-        "fingerprint": expert.fingerprint,
-        "weights": None if w is None else w.tag,
-        "weights_file": None if w is None else w.file.name,
-        "weights_sha256": None if w is None else w.sha256,
-    }
-
-
-def _weights_ref(entry: dict[str, Any], folder: Path) -> str | Path | None:
-    """Bundled tag when the package has it, else the weights file beside the ensemble."""
-    if entry["weights"] is None:
-        return None
-    if entry["weights"] in bundled_weights(entry["name"]):
-        return entry["weights"]
-    local = folder / entry["weights_file"]
-    if not local.is_file():
-        raise WeightsError(
-            f"weights {entry['weights']} of expert {entry['name']} are neither "
-            f"bundled nor at {local}"
-        )
-    return local
