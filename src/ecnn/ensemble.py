@@ -145,13 +145,18 @@ class Ensemble:
         observation's normalised RGB-D channels between the calls of one :meth:`_run`."""
         x = None
         if channels is not None and self.gate_input != "none":
-            x = channels.get("rgbd", lambda: select_channels(observation, "rgbd"))
+            x = self._channels(observation, channels)
         self.gate.eval()
         seen = None if opinions is None else torch.from_numpy(np.asarray(opinions)).float()
         with torch.inference_mode():
             return self.gate(
                 gate_input(self.gate, observation, grasps, x), len(grasps), seen
             ).double()
+
+    @staticmethod
+    def _channels(observation: Sample, channels: Memo) -> np.ndarray:
+        """The observation's normalised RGB-D channels for the gate, made once per ``channels``."""
+        return channels.get("rgbd", lambda: select_channels(observation, "rgbd"))
 
     def _shared(self, observation: Sample) -> Sample:
         """The observation with its depth holes inpainted once for every member that reads
@@ -222,11 +227,7 @@ class Ensemble:
         jobs = self._jobs(len(cands), gate)
         scored = self._units.submit(score, jobs)
         if prepare and self.gate_input != "none":  # behind the chunks: done before the gate runs
-            self._units.submit(
-                lambda job: channels.get("rgbd", lambda: select_channels(obs, "rgbd")),
-                [(n, None)],
-                learn=False,
-            )
+            self._units.submit(lambda job: self._channels(obs, channels), [(n, None)], learn=False)
         maps: list[Any] = [None] * n
         props: list[GraspBatch] = [GraspBatch.empty()] * n
         pieces: list[list[tuple[int, Any]]] = [[] for _ in range(n + 1)]
