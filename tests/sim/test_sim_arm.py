@@ -10,10 +10,10 @@ import pytest
 
 from ecnn.camera import GripperPose
 from ecnn.sim.arm import LIFT_M, PandaArm, TrialAbort
-from ecnn.sim.hand import TIP_OFFSET, HandSettings
+from ecnn.sim.hand import CHECK_EVERY, TIP_OFFSET, HandSettings
 from ecnn.sim.ik import HAND_LINK, LEFT_FINGER_LINK, RIGHT_FINGER_LINK
 from ecnn.sim.objects import parse_objects
-from ecnn.sim.outcome import Outcome
+from ecnn.sim.outcome import Outcome, shut_empty
 from ecnn.sim.scene import SceneConfig, SimScene
 
 from conftest import rest_cube
@@ -168,6 +168,25 @@ def test_misses_are_decided_without_lifting(world, cube, monkeypatch) -> None:
     for pose, why in ((far, "closing the fingers cannot touch it"), (near, "shut on nothing")):
         result = arm.execute(pose, cube)
         assert result.outcome is Outcome.FAILURE and why in result.reason
+
+
+def test_fingers_shut_on_nothing_end_the_closing_at_their_first_test(world, cube) -> None:
+    scene, arm = world
+    beside = GripperPose(np.array([CUBE_AT[0] + 0.09, CUBE_AT[1], 0.015]), CUBE_YAW, 0.06)
+    state = scene.save()
+    steps = []
+    for close_steps in (90, 600):
+        scene.restore(state)
+        arm.settings = HandSettings(close_steps=close_steps)
+        arm.reach(beside, cube)
+        before = arm.steps
+        arm.close_fingers(cube)
+        steps.append(arm.steps - before)
+        assert shut_empty(scene.client, arm.body, arm.fingers, cube)
+    arm.settings = SETTINGS
+    arm.park()
+    # ended by the shut test (every CHECK_EVERY steps), not by the budget or a rest test
+    assert steps[0] == steps[1] < 90 and steps[0] % CHECK_EVERY == 0
 
 
 def test_the_hold_ends_once_the_held_cube_is_at_rest(world, cube) -> None:

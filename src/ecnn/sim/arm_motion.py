@@ -133,13 +133,13 @@ class PandaMotion:
         end of ``trajectory``, or where it was when ``stop()`` (tested every ``every`` steps)
         held.
         """
-        for q in trajectory[1:]:
+        for q in trajectory[1:].tolist():
             self._command(q)
             self._step(check)
             if stop is not None and self.steps % every == 0 and stop():
-                here = np.array([st[0] for st in self._joint_states()])
+                here = [st[0] for st in self._joint_states()]
                 self._command(here)
-                return here, True
+                return np.array(here), True
         return trajectory[-1], False
 
     def _free_descent(self, trajectory: np.ndarray, speed: float) -> int:
@@ -186,16 +186,18 @@ class PandaMotion:
 
     def _set_joints(self, q: np.ndarray, dq: np.ndarray | None = None) -> None:
         """Set the arm's joints to ``q`` (moving at ``dq``, default at rest)."""
-        dq = np.zeros(len(q)) if dq is None else dq
-        for j, angle, speed in zip(ARM_JOINTS, q, dq, strict=True):
-            p.resetJointState(self.body, j, float(angle), float(speed), physicsClientId=self.client)
+        speeds = [0.0] * len(q) if dq is None else np.asarray(dq, dtype=np.float64).tolist()
+        angles = np.asarray(q, dtype=np.float64).tolist()
+        for j, angle, speed in zip(ARM_JOINTS, angles, speeds, strict=True):
+            p.resetJointState(self.body, j, angle, speed, physicsClientId=self.client)
 
-    def _command(self, q: np.ndarray) -> None:
+    def _command(self, q: np.ndarray | list[float]) -> None:
+        """Send the arm's motors to configuration ``q``."""
         p.setJointMotorControlArray(
             self.body,
             ARM_JOINTS,
             p.POSITION_CONTROL,
-            targetPositions=np.asarray(q, dtype=np.float64).tolist(),
+            targetPositions=q if isinstance(q, list) else np.asarray(q, dtype=np.float64).tolist(),
             forces=_FORCES,
             positionGains=_GAINS,
             physicsClientId=self.client,
