@@ -8,7 +8,7 @@ import pytest
 
 from ecnn.camera import Camera
 from ecnn.sim.objects import parse_objects
-from ecnn.sim.scene import SceneConfig, SettleError, SimScene
+from ecnn.sim.scene import MAX_IDLE, SceneConfig, SettleError, SimScene
 from ecnn.sim.sensors import SensorModel, sensor_model
 
 
@@ -108,3 +108,18 @@ def test_observe_with_truth_gives_the_clean_depth_beside_the_sensed_view():
     assert sample.meta["sensor"] == "realsense" and sample.meta["appearance"] == "strong"
     assert {"object_texture", "table_texture"} <= set(sample.meta["render"])
     assert "shadow" in sample.meta["render"]["light"]
+
+
+def test_closed_scenes_leave_at_most_max_idle_emptied_clients():
+    scenes = [SimScene(SceneConfig(randomize=False, sensor=None)) for _ in range(MAX_IDLE + 1)]
+    for s in scenes:
+        s.drop(parse_objects("cube")[0], np.random.default_rng(0))
+    clients = [s.client for s in scenes]
+    for s in scenes:
+        s.close()
+    connected = [c for c in clients if p.getConnectionInfo(c)["isConnected"]]
+    assert len(connected) == MAX_IDLE  # the last one closed found the pool full
+    assert all(p.getNumBodies(physicsClientId=c) == 0 for c in connected)
+    with SimScene(SceneConfig(randomize=False, sensor=None)) as reused:
+        assert reused.client in connected
+        assert p.getNumBodies(physicsClientId=reused.client) == 1  # its table only

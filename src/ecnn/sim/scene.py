@@ -140,12 +140,16 @@ def _client() -> int:
 
 
 def _release(client: int) -> None:
-    """Empty ``client``'s world and keep it for the next scene (or disconnect it)."""
-    p.resetSimulation(physicsClientId=client)
+    """Empty ``client``'s world and keep it for the next scene, or disconnect it when MAX_IDLE
+    clients are kept already (then its world is not emptied first)."""
     with _IDLE_LOCK:
-        if len(_IDLE) < MAX_IDLE:
-            _IDLE.append(client)
-            return
+        room = len(_IDLE) < MAX_IDLE
+    if room:
+        p.resetSimulation(physicsClientId=client)
+        with _IDLE_LOCK:
+            if len(_IDLE) < MAX_IDLE:  # another scene may have taken the room meanwhile
+                _IDLE.append(client)
+                return
     p.disconnect(physicsClientId=client)
 
 
