@@ -7,7 +7,9 @@ candidate sampling, analytic quality, dense labels, and the physics trials, spli
 kinematics (``PandaKinematics.solve``), physics steps (``pybullet.stepSimulation``) and the rest
 of the trial (contact checks, motor commands, state restore). Every stage is reported as the
 median and range over the runs of its milliseconds per scene; the trial stages also per trial,
-with the physics steps per trial. The scene is deterministic, so every run does the same work.
+with the physics steps per trial, also split by the trial's phase (the robot's ``reach``,
+``close_fingers``, ``lift`` and ``hold``). The scene is deterministic, so every run does the same
+work.
 Also the CPU-ms of starting and ending a PyBullet DIRECT client (``client_start_cpu_ms``), which
 a scene pays unless the process's previous scene left it an idle client.
 
@@ -55,6 +57,9 @@ STAGES = (
     "scene_cpu",
 )
 
+PHASES = ("reach", "close_fingers", "lift", "hold")
+"""The trial's phases (:class:`ecnn.sim.outcome.Grasper`), whose physics steps are counted."""
+
 
 class Stopwatch:
     """Seconds per stage of one scene; ``trial_physics`` and ``trial_ik`` only inside trials."""
@@ -62,6 +67,8 @@ class Stopwatch:
     def __init__(self) -> None:
         self.seconds: dict[str, float] = defaultdict(float)
         self.steps = 0
+        self.phase_steps: dict[str, int] = defaultdict(int)
+        self.phase = "other"
         self.trials = 0
         self.in_trial = False
 
@@ -85,8 +92,23 @@ class Stopwatch:
         timed = self.timed("trial_physics", fn)
 
         def wrapper(*args: Any, **kwargs: Any) -> Any:
-            self.steps += self.in_trial
+            if self.in_trial:
+                self.steps += 1
+                self.phase_steps[self.phase] += 1
             return timed(*args, **kwargs)
+
+        return wrapper
+
+    def phased(self, phase: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        """A trial phase of the robot: the physics steps inside it are counted under ``phase``."""
+
+        @functools.wraps(fn)
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            outer, self.phase = self.phase, phase
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.phase = outer
 
         return wrapper
 
@@ -112,6 +134,8 @@ def instrumented(job: Job, watch: Stopwatch) -> Iterator[None]:
     def robot(name: str, client: int, visual: bool) -> Any:
         made = watch.timed("robot_load", make_robot)(name, client, visual)
         made.execute = watch.trial(made.execute)
+        for phase in PHASES:
+            setattr(made, phase, watch.phased(phase, getattr(made, phase)))
         return made
 
     patches = [
@@ -193,6 +217,9 @@ def run(objects: str, robot: str, index: int, runs: int, grasps: int, dense: int
         "ms_per_scene": per_scene,
         "ms_per_trial": per_trial,
         "physics_steps_per_trial": watches[0].steps / trials,
+        "physics_steps_per_trial_by_phase": {
+            phase: round(n / trials, 2) for phase, n in watches[0].phase_steps.items()
+        },
         "ms_per_physics_step": _summary(step_ms, 3),
         "client_start_cpu_ms": _client_start_cpu_ms(runs),
         "trials_per_cpu_s": round(
