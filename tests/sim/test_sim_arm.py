@@ -13,7 +13,7 @@ from ecnn.sim.arm import LIFT_M, PandaArm, TrialAbort
 from ecnn.sim.hand import CHECK_EVERY, TIP_OFFSET, HandSettings
 from ecnn.sim.ik import HAND_LINK, LEFT_FINGER_LINK, RIGHT_FINGER_LINK
 from ecnn.sim.objects import parse_objects
-from ecnn.sim.outcome import Outcome, shut_empty
+from ecnn.sim.outcome import Outcome, shut_clear, shut_empty
 from ecnn.sim.scene import SceneConfig, SimScene
 
 from conftest import rest_cube
@@ -182,11 +182,36 @@ def test_fingers_shut_on_nothing_end_the_closing_at_their_first_test(world, cube
         before = arm.steps
         arm.close_fingers(cube)
         steps.append(arm.steps - before)
-        assert shut_empty(scene.client, arm.body, arm.fingers, cube)
+        assert shut_clear(scene.client, arm.body, arm.fingers, cube)
     arm.settings = SETTINGS
     arm.park()
     # ended by the shut test (every CHECK_EVERY steps), not by the budget or a rest test
     assert steps[0] == steps[1] < 90 and steps[0] % CHECK_EVERY == 0
+
+
+def test_fingers_shut_beside_the_cube_are_clear_of_it_only_at_a_distance(world, cube) -> None:
+    scene, arm = world
+    c = scene.client
+    beside = GripperPose(np.array([CUBE_AT[0] + 0.09, CUBE_AT[1], 0.015]), CUBE_YAW, 0.06)
+    arm.reach(beside, cube)
+    arm.close_fingers(cube)
+    assert shut_clear(c, arm.body, arm.fingers, cube)
+    # the cube moved to 1.5 mm of the nearest finger: still shut on nothing, not clear of it
+    near = min(
+        (
+            pt
+            for f in arm.fingers
+            for pt in p.getClosestPoints(arm.body, cube, 0.2, f, physicsClientId=c)
+        ),
+        key=lambda pt: pt[8],
+    )
+    pos, orn = p.getBasePositionAndOrientation(cube, physicsClientId=c)
+    shift = (near[8] - 0.0015) * np.asarray(near[7])  # the normal on the cube points to the finger
+    p.resetBasePositionAndOrientation(cube, np.add(pos, shift).tolist(), orn, physicsClientId=c)
+    p.performCollisionDetection(physicsClientId=c)
+    assert shut_empty(c, arm.body, arm.fingers, cube)
+    assert not shut_clear(c, arm.body, arm.fingers, cube)
+    arm.park()
 
 
 def test_the_hold_ends_once_the_held_cube_is_at_rest(world, cube) -> None:

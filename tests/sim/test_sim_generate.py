@@ -14,6 +14,7 @@ from ecnn.data.sample import FAILURE, SUCCESS
 from ecnn.data.store import SceneStore
 from ecnn.errors import ConfigError, DataError, FormatError
 from ecnn.sim.analytic import analytic_label
+from ecnn.sim.outcome import Outcome, TrialResult
 from ecnn.sim.scene import SceneConfig
 from ecnn.sim.sensors import sensor_model
 
@@ -237,3 +238,44 @@ def test_cli_refuses_unknown_sensor_or_appearance(tmp_path, capsys, flag, value,
     err = capsys.readouterr().err
     assert value in err and names in err
     assert not (tmp_path / "z").exists()
+
+
+def test_grasps_run_in_another_order_come_back_in_grasp_order(baseline, monkeypatch):
+    _, _, scenes = baseline
+    job = gen.Job(tuple(gen.parse_objects(OBJECTS)), GRASPS, 5)
+    first = scenes[gen.scene_id(0)]
+    same = gen.simulate_scene(job, 0, order=list(range(GRASPS)))
+    np.testing.assert_array_equal(same.labels, first.labels)  # the sampled order, bit for bit
+    np.testing.assert_array_equal(same.grasp_info["lift"], first.grasp_info["lift"])
+
+    executed = []  # a robot whose result is the x of the pose it executed
+
+    class Recorder:
+        def __init__(self, *args: object, **kwargs: object) -> None:
+            pass
+
+        def park(self) -> None:
+            pass
+
+        def execute(self, pose, body: int) -> TrialResult:
+            executed.append(float(pose.position[0]))
+            return TrialResult(Outcome.FAILURE, float(pose.position[0]))
+
+    monkeypatch.setattr(gen, "_robot", Recorder)
+    order = [2, 0, 3, 1]
+    shuffled = gen.simulate_scene(job, 0, order=order)
+    xs = shuffled.grasp_info["lift"]  # in grasp order
+    np.testing.assert_allclose(executed, xs[order], rtol=1e-6)  # executed in the given order
+    assert len(set(executed)) == GRASPS
+    with pytest.raises(ConfigError, match="permutation"):
+        gen.simulate_scene(job, 0, order=[0, 0, 1, 2])
+
+
+@pytest.mark.parametrize("robot", ["arm", "hand"])
+def test_a_trial_does_not_depend_on_the_trials_run_before_it(robot):
+    job = gen.Job(tuple(gen.parse_objects("expert-train")), 8, 1, robot=robot, dense=0)
+    forward = gen.simulate_scene(job, 0)
+    backward = gen.simulate_scene(job, 0, order=list(range(7, -1, -1)))
+    np.testing.assert_array_equal(backward.labels, forward.labels)
+    np.testing.assert_array_equal(backward.grasp_info["lift"], forward.grasp_info["lift"])
+    assert backward.meta["steps"] == forward.meta["steps"]

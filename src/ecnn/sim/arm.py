@@ -28,7 +28,8 @@ joint-space motions are :class:`ecnn.sim.arm_motion.PandaMotion`'s:
 3. *Close* (simulated): both fingers position-controlled to 0 at the finger force and speed,
    until the grip is at rest: fingers and object no longer move against each other (at most
    ``close_steps``). Fingers whose closing cannot touch the object (not simulated) or that shut
-   on nothing (tested while closing) decide the trial: a failure.
+   on nothing (tested while closing, when no part of the object is near them) decide the trial: a
+   failure.
 4. *Lift* straight up the same way, along the line to ``lift_m`` above the grasp height but only
    :data:`LIFT_M` of it (simulated; a lift that leaves the object behind ends as a failure),
    then *hold* the lift's end ``hold_steps`` steps, or until the grip is at rest (checked as
@@ -62,7 +63,7 @@ from ecnn.sim.outcome import (
     TrialResult,
     left_behind,
     run_trial,
-    shut_empty,
+    shut_clear,
 )
 from ecnn.sim.scene import TIME_STEP
 
@@ -182,13 +183,13 @@ class PandaArm(PandaMotion):
 
     def close_fingers(self, obj: int) -> None:
         """Close the fingers until the grip is at rest (:meth:`_held`; at most ``close_steps``)
-        or they have shut on nothing (:func:`~ecnn.sim.outcome.shut_empty`: a decided failure,
-        tested every CHECK_EVERY steps)."""
+        or they have shut clear of the object (:func:`~ecnn.sim.outcome.shut_clear`: a decided
+        failure, tested every CHECK_EVERY steps)."""
         self._fingers(0.0)
         for k in range(1, self.settings.close_steps + 1):
             self._step(obj)
             if k % CHECK_EVERY == 0 and (
-                shut_empty(self.client, self.body, self.fingers, obj)
+                shut_clear(self.client, self.body, self.fingers, obj)
                 or (k >= MIN_CLOSE_STEPS and self._held(obj))
             ):
                 return

@@ -48,6 +48,7 @@ from ecnn.sim.arm import PandaArm
 from ecnn.sim.dense import dense_labels
 from ecnn.sim.hand import FloatingHand
 from ecnn.sim.objects import ObjectSpec, parse_objects
+from ecnn.sim.outcome import TrialResult
 from ecnn.sim.sampler import ANTIPODAL, RANDOM, sample_grasps
 from ecnn.sim.scene import SceneConfig, SettleError, SimScene
 
@@ -114,8 +115,14 @@ def _robot(name: str, client: int, visual: bool) -> FloatingHand | PandaArm:
     return PandaArm(client, visual=visual) if name == "arm" else FloatingHand(client)
 
 
-def simulate_scene(job: Job, index: int) -> Sample:
-    """Render scene ``index`` of ``job`` and label its candidate grasps by physics."""
+def simulate_scene(job: Job, index: int, order: Sequence[int] | None = None) -> Sample:
+    """Render scene ``index`` of ``job`` and label its candidate grasps by physics.
+
+    ``order``: the order in which the grasps are executed (default: as sampled); the results
+    come back in grasp order. Every trial starts from the scene's saved state with no contact
+    carried over (:meth:`SimScene.restore`), so the order changes nothing
+    (``benchmarks/trial_order.py``).
+    """
     rng = scene_rng(job.seed, index)
     unsettled: list[str] = []
     with SimScene(job.scene) as sim:
@@ -146,10 +153,14 @@ def simulate_scene(job: Job, index: int) -> Sample:
                 clean, sim.camera, job.dense, rng, sample.mask
             )
         state = sim.save()
-        results = []
-        for pose in sim.camera.to_world(grasps):
+        poses = list(sim.camera.to_world(grasps))
+        if order is not None and sorted(order) != list(range(len(poses))):
+            raise ConfigError(f"order must be a permutation of the {len(poses)} grasps: {order}")
+        by_grasp: dict[int, TrialResult] = {}
+        for i in range(len(poses)) if order is None else order:
             sim.restore(state)
-            results.append(robot.execute(pose, obj.body))
+            by_grasp[i] = robot.execute(poses[i], obj.body)
+        results = [by_grasp[i] for i in range(len(poses))]
     labels = np.array([int(r.outcome) for r in results], dtype=np.int8)
     sample.meta.update(
         seed=[job.seed, index],

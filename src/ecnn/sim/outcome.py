@@ -5,9 +5,9 @@ both robots use to skip simulation whose outcome is already known.
   before it has moved ``d - CLEARANCE`` (:func:`clearance`), so that stretch of an approach in
   free space is set directly instead of simulated (conservative advancement).
 - *Decided failure*: fingers whose closing cannot touch the object (:func:`closing_misses`),
-  fingers shut on nothing (:func:`shut_empty`), or a lift that has left the object behind, wholly
-  below the fingertips and touching nothing of the robot (:func:`left_behind`), cannot succeed
-  any more: the trial ends there as a failure.
+  fingers shut on nothing (:func:`shut_empty`; while still closing, :func:`shut_clear`), or a
+  lift that has left the object behind, wholly below the fingertips and touching nothing of the
+  robot (:func:`left_behind`), cannot succeed any more: the trial ends there as a failure.
 
 :func:`run_trial` is the protocol both robots follow (approach, close, lift, hold, judge); each
 robot supplies its own motions (:class:`Grasper`).
@@ -152,6 +152,15 @@ def shut_empty(client: int, body: int, fingers: tuple[int, ...], obj: int) -> bo
     """Whether the ``fingers`` of ``body`` have shut (each below SHUT) without pinching ``obj``."""
     states = p.getJointStates(body, fingers, physicsClientId=client)
     return all(st[0] < SHUT for st in states) and not pinched(client, body, fingers, obj)
+
+
+def shut_clear(client: int, body: int, fingers: tuple[int, ...], obj: int) -> bool:
+    """Whether the ``fingers`` have shut on nothing (:func:`shut_empty`) with no part of ``obj``
+    within CLEARANCE of them: closing on cannot pinch it (a thin part between the shut fingers
+    still could)."""
+    return shut_empty(client, body, fingers, obj) and not any(
+        p.getClosestPoints(body, obj, CLEARANCE, f, physicsClientId=client) for f in fingers
+    )
 
 
 def left_behind(client: int, body: int, obj: int, tip_height: float) -> bool:

@@ -123,6 +123,8 @@ def projection_matrix(camera: Camera, near: float = NEAR, far: float = FAR) -> n
     return proj.T.reshape(-1)
 
 
+FAR_APART = 100.0
+"""Metres between the bodies moved apart to empty their contacts (:meth:`SimScene.restore`)."""
 _IDLE: list[int] = []
 """PyBullet clients of closed scenes, emptied for the next scene of this process."""
 _IDLE_LOCK = threading.Lock()
@@ -375,5 +377,24 @@ class SimScene:
         return p.saveState(physicsClientId=self.client)
 
     def restore(self, state: int) -> None:
-        """Go back to a snapshot made by :meth:`save`."""
-        p.restoreState(stateId=state, physicsClientId=self.client)
+        """Go back to a snapshot made by :meth:`save`, with no contact carried over.
+
+        PyBullet's ``restoreState`` sets the bodies back but keeps the contact caches (the
+        solver's warm-start impulses) of what ran since, so that a grasp trial would differ with
+        the trial run before it, and the first trial after :meth:`save` with the snapshot's own
+        contacts. Every body but the table is first moved far from the others and the contacts
+        are updated, which empties them: each restored run starts from the same contact-free
+        state (``benchmarks/trial_order.py``).
+        """
+        c = self.client
+        for i in range(p.getNumBodies(physicsClientId=c)):
+            body = p.getBodyUniqueId(i, physicsClientId=c)
+            if body != self.table:
+                p.resetBasePositionAndOrientation(
+                    body,
+                    [FAR_APART * (i + 1), FAR_APART, FAR_APART],
+                    [0, 0, 0, 1],
+                    physicsClientId=c,
+                )
+        p.performCollisionDetection(physicsClientId=c)
+        p.restoreState(stateId=state, physicsClientId=c)
