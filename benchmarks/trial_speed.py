@@ -13,6 +13,9 @@ per trial.
 
     mkdir -p /tmp/old && git archive main src | tar -x -C /tmp/old    # in the project root
     .venv/bin/python benchmarks/trial_speed.py --src /tmp/old/src --robot arm --scenes 20 --turns 3
+
+``--compare NEW OLD`` only compares two datasets that exist already (e.g. the same set of two
+``make demo`` runs, ``runs/demo/deployment/data/test``), with nothing run.
 """
 
 from __future__ import annotations
@@ -168,7 +171,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--src", required=True, help="the other checkout's src folder")
+    parser.add_argument("--src", help="the other checkout's src folder")
+    parser.add_argument(
+        "--compare", nargs=2, metavar=("NEW", "OLD"), help="only compare these two datasets"
+    )
     parser.add_argument(
         "--this-src", default=str(HERE), help="this side's src (default: this checkout's)"
     )
@@ -180,7 +186,15 @@ def main() -> None:
     parser.add_argument("--dense", type=int, default=512)
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--turns", type=int, default=3)
-    print(json.dumps(run(parser.parse_args()), indent=1))
+    args = parser.parse_args()
+    if args.compare:
+        new, old = (Path(folder) for folder in args.compare)
+        doc = {"new": str(new), "old": str(old), **compare(_dataset(new), _dataset(old))}
+    elif args.src is None:
+        parser.error("--src is required (or --compare NEW OLD)")
+    else:
+        doc = run(args)
+    print(json.dumps(doc, indent=1))
 
 
 if __name__ == "__main__":
